@@ -1,0 +1,29 @@
+# Two entry points of the quick start: `make run` (a short real training) and `make test`.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+RUN_OUT ?= runs/quickstart-$(shell date +%Y%m%d-%H%M%S)
+
+.PHONY: install run test bench clean
+
+install: $(STAMP)
+
+# torch is pinned (pyproject.toml) to the CPU build that lies on local disk; an unpinned torch
+# would pull a multi-GB CUDA build.
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	touch $(STAMP)
+
+run: install
+	$(BIN)/evofeat train presets/quick/walker2d.toml --out $(RUN_OUT)
+
+test: install
+	$(BIN)/python -m pytest -q
+
+bench: install
+	$(BIN)/python benchmarks/throughput.py
+
+clean:
+	rm -rf $(VENV) build src/*.egg-info

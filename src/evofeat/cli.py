@@ -1,0 +1,177 @@
+"""Command line: evofeat envs | train | resume | eval.
+
+Bad input ends with one line on stderr naming the value and what is allowed, exit status 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import gymnasium
+import numpy as np
+import typer
+from rich import box
+from rich.console import Console
+from rich.table import Table
+
+from evofeat.agent import Agent
+from evofeat.config import Config, load_config
+from evofeat.envs import ENVIRONMENTS
+from evofeat.errors import EvofeatError
+from evofeat.progress import TrainingProgress
+from evofeat.rollout import make_backend
+from evofeat.rollout.lockstep import EvaluatorSpec
+from evofeat.seeding import Purpose, episode_seeds
+from evofeat.store import RunStore, run_name
+from evofeat.train import Trainer
+
+app = typer.Typer(
+    help="Evolution strategies for robot control with self-supervised feature extractors "
+    "(Milano & Nolfi, 'Autonomous Learning of Features for Control').",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console(soft_wrap=True)
+err_console = Console(stderr=True)
+
+WorkersOpt = Annotated[Optional[int], typer.Option("--workers", "-w", help="worker processes (default: one per core)")]
+BackendOpt = Annotated[Optional[str], typer.Option("--backend", help="serial | processes")]
+
+
+def fail(message: str) -> None:
+    err_console.print(f"error: {message}", highlight=False, markup=False, soft_wrap=True)
+    raise typer.Exit(2)
+
+
+def parallel_overrides(backend: str | None, workers: int | None) -> dict[tuple[str, str], Any]:
+    out: dict[tuple[str, str], Any] = {}
+    if backend is not None:
+        out[("parallel", "backend")] = backend
+    if workers is not None:
+        out[("parallel", "workers")] = workers
+    return out
+
+
+def train_loop(trainer: Trainer, store: RunStore) -> None:
+    """Run to the budget with a progress line; on Ctrl-C the last checkpoint stays and we say so."""
+    c = trainer.config
+    console.print(
+        f"run {store.path}  env {c.run.env}  condition {c.run.condition}  seed {c.run.seed}  "
+        f"budget {c.run.steps:,} steps  backend {c.parallel.backend} × {c.parallel.workers}",
+        highlight=False,
+    )
+    try:
+        with TrainingProgress(console, c.run.steps, trainer.steps) as progress:
+            trainer.run(progress)
+    except KeyboardInterrupt:
+        err_console.print(
+            f"interrupted after generation {trainer.es.generation}; continue with `evofeat resume {store.path}`"
+        )
+        raise typer.Exit(130) from None
+    console.print(
+        f"done: {trainer.es.generation} generations, {trainer.steps:,} steps, "
+        f"best post-evaluated fitness {trainer.best_post_fitness:.2f}",
+        highlight=False,
+    )
+    console.print(f"run directory: {store.path}  (metrics.csv, best.npz, checkpoint/)", highlight=False)
+
+
+@app.command()
+def envs() -> None:
+    """List the environments evofeat knows by short name (any gymnasium id with Box actions works too)."""
+    table = Table("name", "gymnasium id", "obs", "act", "steps", box=box.SIMPLE)
+    for info in ENVIRONMENTS.values():
+        env = gymnasium.make(info.env_id, disable_env_checker=True)
+        table.add_row(
+            info.short_name,
+            info.env_id,
+            str(int(np.prod(env.observation_space.shape))),
+            str(int(np.prod(env.action_space.shape))),
+            str(info.max_episode_steps),
+        )
+        env.close()
+    console.print(table)
+
+
+@app.command()
+def train(
+    preset: Annotated[Optional[str], typer.Argument(help="TOML config or shipped preset, e.g. presets/quick/walker2d.toml")] = None,
+    env: Annotated[Optional[str], typer.Option(help="short name (see `evofeat envs`) or gymnasium id")] = None,
+    condition: Annotated[Optional[str], typer.Option(help="EtE, AE, AE-FM, StS, FStS (with * for continuous training)")] = None,
+    steps: Annotated[Optional[int], typer.Option(help="budget of environment steps")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="run seed")] = None,
+    out: Annotated[Optional[str], typer.Option(help="parent folder of the run directory")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="section.key=value, applied last; repeatable")] = None,
+    workers: WorkersOpt = None,
+    backend: BackendOpt = None,
+) -> None:
+    """Train one run (env × condition × seed) into OUT/ENV-CONDITION-sSEED."""
+    flags = {("run", k): v for k, v in dict(env=env, condition=condition, steps=steps, seed=seed, out=out).items() if v is not None}
+    flags.update(parallel_overrides(backend, workers))
+    config = load_config(preset, flags, set_ or []).resolved()
+    store = RunStore.create(Path(config.run.out) / run_name(config), config)
+    train_loop(Trainer(config, store), store)
+
+
+@app.command()
+def resume(
+    run_dir: Annotated[Path, typer.Argument(help="run directory to continue")],
+    steps: Annotated[Optional[int], typer.Option(help="new step budget (default: the run's own)")] = None,
+    workers: WorkersOpt = None,
+    backend: BackendOpt = None,
+) -> None:
+    """Continue a stopped run from its last checkpoint; the numbers are those of a run that never stopped."""
+    store = RunStore.open(run_dir)
+    if not store.has_checkpoint():
+        fail(f"{run_dir} has no checkpoint yet: start it again with `evofeat train`")
+    data = store.load_config().model_dump()
+    for (section, key), value in parallel_overrides(backend, workers).items():
+        data[section][key] = value
+    if steps is not None:
+        data["run"]["steps"] = steps
+    config = load_config(None, {(s, k): v for s, sec in data.items() for k, v in sec.items()})
+    trainer = Trainer(config, store)
+    if trainer.finished:
+        console.print(f"{run_dir} already finished: {trainer.steps:,} of {config.run.steps:,} steps (raise --steps to go on)")
+        return
+    train_loop(trainer, store)
+
+
+@app.command("eval")
+def eval_(
+    run_dir: Annotated[Path, typer.Argument(help="run directory whose best.npz to evaluate")],
+    episodes: Annotated[int, typer.Option(min=1, help="number of episodes")] = 10,
+    seed: Annotated[int, typer.Option(help="seed of the evaluation episodes")] = 0,
+    workers: WorkersOpt = None,
+    backend: BackendOpt = None,
+) -> None:
+    """Re-evaluate a run's best agent on fresh episodes and print mean and std of the return."""
+    store = RunStore.open(run_dir)
+    config: Config = store.load_config()
+    agent = Agent.from_arrays(store.load_best())
+    spec = EvaluatorSpec(agent.env_id, agent.hidden, int(config.eval.max_steps), config.policy.action_noise)
+    chosen = backend or config.parallel.backend
+    runner = make_backend(chosen, spec, min(workers or int(config.parallel.workers), episodes))
+    try:
+        results = runner.evaluate(agent.episodes(episode_seeds(seed, Purpose.EVAL_EPISODES, 0, episodes)))
+    finally:
+        runner.close()
+    for i, (ret, n) in enumerate(zip(results.returns, results.steps)):
+        console.print(f"episode {i + 1:3d}: return {ret:10.2f}  steps {int(n)}", highlight=False)
+    console.print(
+        f"{agent.env_id} {agent.condition} (generation {agent.generation}): mean return "
+        f"{results.returns.mean():.2f} ± {results.returns.std():.2f} over {episodes} episodes",
+        highlight=False,
+    )
+
+
+def main() -> None:
+    """Entry point: usage errors are click's (exit 2); EvofeatError is one line on stderr, exit 2."""
+    try:
+        app()
+    except EvofeatError as err:
+        err_console.print(f"error: {err}", highlight=False, markup=False, soft_wrap=True)
+        sys.exit(2)

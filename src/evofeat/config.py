@@ -1,0 +1,190 @@
+"""Validated run configuration: TOML presets, `--set section.key=value` overrides, resolution.
+
+Sections and keys follow the issue tracker's contract: [run] [es] [policy] [eval] [parallel].
+Input is validated once here; the rest of evofeat trusts these models.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from evofeat.envs import resolve_env_id
+from evofeat.errors import EvofeatError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+CONDITIONS = ("EtE", "AE", "AE*", "AE-FM", "AE-FM*", "StS", "StS*", "FStS", "FStS*")
+IMPLEMENTED_CONDITIONS = ("EtE",)
+PRESETS_DIR = Path(__file__).parent / "presets"
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class RunSection(_Section):
+    env: str = "walker2d"
+    condition: str = "EtE"
+    seed: int = Field(1, ge=0)
+    steps: int = Field(50_000_000, gt=0, description="budget of environment steps, all purposes")
+    out: str = "runs"
+
+    @field_validator("env")
+    @classmethod
+    def _known_env(cls, value: str) -> str:
+        resolve_env_id(value)
+        return value
+
+    @field_validator("condition")
+    @classmethod
+    def _known_condition(cls, value: str) -> str:
+        if value not in CONDITIONS:
+            raise ValueError(f"unknown condition {value!r}: use one of {', '.join(CONDITIONS)}")
+        if value not in IMPLEMENTED_CONDITIONS:
+            raise ValueError(
+                f"condition {value!r} is not implemented yet: use one of {', '.join(IMPLEMENTED_CONDITIONS)}"
+            )
+        return value
+
+
+class ESSection(_Section):
+    sample_size: int = Field(20, ge=1)
+    sigma: float = Field(0.02, gt=0)
+    stepsize: float = Field(0.01, gt=0)
+    weight_decay: float = Field(0.005, ge=0)
+
+
+class PolicySection(_Section):
+    hidden: int = Field(64, ge=1)
+    normalize: bool = True
+    normalize_fraction: float = Field(0.01, ge=0, le=1, description="share of episodes collecting input statistics")
+    action_noise: float = Field(0.0, ge=0)
+
+
+class EvalSection(_Section):
+    episodes: int = Field(1, ge=1)
+    post_episodes: int = Field(3, ge=1)
+    max_steps: int | None = Field(None, ge=1, description="None: the environment's own episode length")
+
+
+class ParallelSection(_Section):
+    backend: Literal["serial", "processes"] = "processes"
+    workers: int | None = Field(None, ge=1, description="None: one per core")
+
+
+class Config(_Section):
+    run: RunSection = RunSection()
+    es: ESSection = ESSection()
+    policy: PolicySection = PolicySection()
+    eval: EvalSection = EvalSection()
+    parallel: ParallelSection = ParallelSection()
+
+    @property
+    def env_id(self) -> str:
+        return resolve_env_id(self.run.env)
+
+    def resolved(self) -> Config:
+        """Fill what defaults to 'automatic' so config.toml says exactly what ran."""
+        out = self.model_copy(deep=True)
+        if out.eval.max_steps is None:
+            steps = gymnasium.spec(self.env_id).max_episode_steps
+            out.eval.max_steps = int(steps) if steps else 1000
+        if out.parallel.workers is None:
+            out.parallel.workers = os.cpu_count() or 1
+        return out
+
+    def to_toml_dict(self) -> dict[str, Any]:
+        return self.model_dump(exclude_none=True)
+
+
+def _format_validation_error(err: ValidationError) -> str:
+    parts = []
+    for e in err.errors():
+        where = ".".join(str(p) for p in e["loc"])
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "unknown setting"
+        parts.append(f"{where}: {msg} (got {e['input']!r})" if "input" in e and e["type"] != "extra_forbidden" else f"{where}: {msg}")
+    return "invalid configuration: " + "; ".join(parts)
+
+
+def _section_keys(section: str) -> list[str]:
+    field = Config.model_fields.get(section)
+    return list(field.annotation.model_fields) if field is not None else []
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """'es.sample_size=10' -> ('es', 'sample_size', 10); the value is read as TOML, else as a string."""
+    key, sep, raw = text.partition("=")
+    section, dot, name = key.strip().partition(".")
+    if not sep or not dot or not name:
+        raise EvofeatError(f"bad --set {text!r}: expected section.key=value, e.g. es.sample_size=10")
+    if section not in Config.model_fields:
+        raise EvofeatError(f"unknown section {section!r} in --set {text!r}: use one of {', '.join(Config.model_fields)}")
+    if name not in _section_keys(section):
+        raise EvofeatError(
+            f"unknown setting {key.strip()!r}: [{section}] has {', '.join(_section_keys(section))}"
+        )
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return section, name, value
+
+
+def build_config(data: dict[str, Any]) -> Config:
+    try:
+        return Config.model_validate(data)
+    except ValidationError as err:
+        raise EvofeatError(_format_validation_error(err)) from None
+
+
+def resolve_preset_path(name: str | os.PathLike[str]) -> Path:
+    """A TOML file on disk, else a preset shipped with evofeat ('presets/quick/walker2d.toml',
+    'quick/walker2d.toml' and 'quick/walker2d' all name the same one)."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    rel = Path(*path.parts[1:]) if path.parts and path.parts[0] == "presets" else path
+    for candidate in (PRESETS_DIR / rel, (PRESETS_DIR / rel).with_suffix(".toml")):
+        if candidate.is_file():
+            return candidate
+    shipped = ", ".join(str(p.relative_to(PRESETS_DIR.parent)) for p in sorted(PRESETS_DIR.glob("*/*.toml")))
+    raise EvofeatError(f"no config file or preset {str(name)!r}: shipped presets are {shipped}")
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as err:
+        raise EvofeatError(f"{path}: not valid TOML ({err})") from None
+    except OSError as err:
+        raise EvofeatError(f"cannot read {path}: {err.strerror}") from None
+
+
+def load_config(
+    preset: str | os.PathLike[str] | None = None,
+    overrides: dict[tuple[str, str], Any] | None = None,
+    sets: list[str] | None = None,
+) -> Config:
+    """Defaults < preset file < `overrides` (CLI flags) < `sets` (--set, applied last)."""
+    data: dict[str, Any] = read_toml(resolve_preset_path(preset)) if preset is not None else {}
+    changes = dict(overrides or {})
+    for text in sets or []:
+        section, name, value = parse_override(text)
+        changes[(section, name)] = value
+    for (section, name), value in changes.items():
+        if not isinstance(data.setdefault(section, {}), dict):
+            raise EvofeatError(f"[{section}] must be a table in the config file")
+        data[section][name] = value
+    return build_config(data)

@@ -1,0 +1,64 @@
+"""The live progress line of a training run: generation, steps / budget, best so far, steps/s.
+
+On a terminal it is one line rewritten in place (rich); in a log (CI, nohup) it is a plain line
+every few seconds, so long runs stay readable in both.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+
+class TrainingProgress:
+    """Context manager; call it with each generation's metrics row."""
+
+    def __init__(self, console: Console, budget: int, steps_done: int, log_every_s: float = 5.0) -> None:
+        self.console = console
+        self.budget = budget
+        self.log_every_s = log_every_s
+        self._start_steps = steps_done
+        self._start = time.perf_counter()
+        self._last_log = -float("inf")
+        self._progress: Progress | None = None
+        if console.is_terminal:
+            self._progress = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                TimeRemainingColumn(),
+                console=console,
+                transient=False,
+            )
+            self._task = self._progress.add_task(self._describe(None), total=budget, completed=steps_done)
+
+    def _describe(self, row: dict[str, Any] | None) -> str:
+        if row is None:
+            return "gen     0  starting workers…"
+        elapsed = time.perf_counter() - self._start
+        rate = (row["steps"] - self._start_steps) / elapsed if elapsed > 0 else 0.0
+        return (
+            f"gen {int(row['generation']):5d}  steps {int(row['steps']):,}/{self.budget:,}  "
+            f"best {row['best_post_fitness']:9.2f}  gen-post {row['gen_post_fitness']:9.2f}  "
+            f"{rate:,.0f} steps/s"
+        )
+
+    def __enter__(self) -> TrainingProgress:
+        if self._progress is not None:
+            self._progress.start()
+        return self
+
+    def __call__(self, row: dict[str, Any]) -> None:
+        if self._progress is not None:
+            self._progress.update(self._task, completed=min(row["steps"], self.budget), description=self._describe(row))
+            return
+        now = time.perf_counter()
+        if now - self._last_log >= self.log_every_s or row["steps"] >= self.budget:
+            self._last_log = now
+            self.console.print(self._describe(row), highlight=False)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._progress is not None:
+            self._progress.stop()

@@ -1,0 +1,14 @@
+"""Evaluation of populations: lockstep batched episodes and the backends that distribute them."""
+
+from evofeat.rollout.backends import Backend, ProcessBackend, SerialBackend, make_backend
+from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, LockstepEvaluator
+
+__all__ = [
+    "Backend",
+    "EpisodeBatch",
+    "EpisodeResults",
+    "LockstepEvaluator",
+    "ProcessBackend",
+    "SerialBackend",
+    "make_backend",
+]

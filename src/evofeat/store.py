@@ -1,0 +1,151 @@
+"""The run directory (DESIGN §7): config.toml, metrics.csv, checkpoint/, best.npz.
+
+Checkpoints and agents are flat npz archives of arrays, loaded with allow_pickle=False, written to
+a temporary file and renamed into place, so an interrupted write never leaves a broken file.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from evofeat.config import Config, build_config, read_toml
+from evofeat.errors import EvofeatError
+
+METRICS_COLUMNS = (
+    "generation",
+    "steps",
+    "steps_es",
+    "steps_post",
+    "steps_features",
+    "best_post_fitness",
+    "gen_post_fitness",
+    "gen_best_fitness",
+    "gen_mean_fitness",
+    "center_norm",
+    "wall_time",
+)
+
+
+def run_name(config: Config) -> str:
+    env = config.run.env.replace("/", "_")
+    condition = config.run.condition.replace("*", "-star")
+    return f"{env}-{condition}-s{config.run.seed}"
+
+
+def save_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def load_npz(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {key: data[key] for key in data.files}
+    except FileNotFoundError:
+        raise EvofeatError(f"{path} does not exist") from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
+        raise EvofeatError(f"{path} is corrupted or not an evofeat file ({err})") from None
+
+
+def nest(flat: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
+    """{'es/center': a} -> {'es': {'center': a}}: checkpoints are state dicts of components."""
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for key, value in flat.items():
+        part, _, name = key.partition("/")
+        out.setdefault(part, {})[name] = value
+    return out
+
+
+def flatten(nested: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    return {f"{part}/{name}": np.asarray(v) for part, state in nested.items() for name, v in state.items()}
+
+
+class RunStore:
+    """One run's directory; knows nothing about how training works."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+
+    config_path = property(lambda self: self.path / "config.toml")
+    metrics_path = property(lambda self: self.path / "metrics.csv")
+    checkpoint_path = property(lambda self: self.path / "checkpoint" / "state.npz")
+    best_path = property(lambda self: self.path / "best.npz")
+
+    @classmethod
+    def create(cls, path: str | os.PathLike[str], config: Config) -> RunStore:
+        store = cls(path)
+        if store.path.exists() and any(store.path.iterdir()):
+            raise EvofeatError(
+                f"run directory {store.path} already exists; continue it with "
+                f"`evofeat resume {store.path}` or choose another --out/--seed"
+            )
+        (store.path / "checkpoint").mkdir(parents=True, exist_ok=True)
+        store.config_path.write_text(tomli_w.dumps(config.to_toml_dict()))
+        return store
+
+    @classmethod
+    def open(cls, path: str | os.PathLike[str]) -> RunStore:
+        store = cls(path)
+        if not store.config_path.is_file():
+            raise EvofeatError(f"{store.path} is not an evofeat run directory (no config.toml)")
+        return store
+
+    def load_config(self) -> Config:
+        return build_config(read_toml(self.config_path))
+
+    def append_metrics(self, row: dict[str, Any]) -> None:
+        new = not self.metrics_path.exists()
+        with open(self.metrics_path, "a", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=METRICS_COLUMNS)
+            if new:
+                writer.writeheader()
+            writer.writerow({k: row[k] for k in METRICS_COLUMNS})
+
+    def read_metrics(self) -> list[dict[str, float]]:
+        if not self.metrics_path.exists():
+            return []
+        with open(self.metrics_path, newline="") as fh:
+            return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+    def truncate_metrics(self, generation: int) -> None:
+        """Drop rows past the checkpoint (written before a crash prevented the checkpoint)."""
+        rows = [r for r in self.read_metrics() if r["generation"] <= generation]
+        tmp = self.metrics_path.with_name("metrics.csv.tmp")
+        with open(tmp, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=METRICS_COLUMNS)
+            writer.writeheader()
+            for row in rows:
+                writer.writerow({k: _csv_number(row[k]) for k in METRICS_COLUMNS})
+        os.replace(tmp, self.metrics_path)
+
+    def has_checkpoint(self) -> bool:
+        return self.checkpoint_path.is_file()
+
+    def save_checkpoint(self, state: dict[str, dict[str, np.ndarray]]) -> None:
+        save_npz_atomic(self.checkpoint_path, flatten(state))
+
+    def load_checkpoint(self) -> dict[str, dict[str, np.ndarray]]:
+        return nest(load_npz(self.checkpoint_path))
+
+    def save_best(self, agent: dict[str, np.ndarray]) -> None:
+        save_npz_atomic(self.best_path, agent)
+
+    def load_best(self) -> dict[str, np.ndarray]:
+        if not self.best_path.is_file():
+            raise EvofeatError(f"{self.path} has no best agent yet (best.npz is written after the first generation)")
+        return load_npz(self.best_path)
+
+
+def _csv_number(value: float) -> int | float:
+    return int(value) if float(value).is_integer() else value

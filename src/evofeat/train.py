@@ -1,0 +1,176 @@
+"""The generation loop (DESIGN §1): ask, evaluate, tell, post-evaluate, record.
+
+The Trainer is the only place where the strategy, the evaluator and the run store meet; each is
+usable alone. All randomness comes from streams named by (run seed, purpose, generation), so a
+resumed run recomputes exactly what an uninterrupted run would have.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from evofeat.agent import Agent
+from evofeat.config import Config
+from evofeat.es import OpenAIES
+from evofeat.nets import MLPPolicy, RunningNormalizer
+from evofeat.rollout import Backend, EpisodeBatch, make_backend
+from evofeat.rollout.lockstep import EvaluatorSpec, env_dimensions, make_env
+from evofeat.seeding import Purpose, episode_seeds, stream
+from evofeat.store import RunStore
+
+GenerationCallback = Callable[[dict[str, Any]], None]
+
+
+def evaluator_spec(config: Config) -> EvaluatorSpec:
+    return EvaluatorSpec(
+        env_id=config.env_id,
+        hidden=config.policy.hidden,
+        max_steps=int(config.eval.max_steps),
+        action_noise=config.policy.action_noise,
+    )
+
+
+def policy_for(env_id: str, hidden: int) -> MLPPolicy:
+    env = make_env(env_id)
+    try:
+        obs_dim, act_dim = env_dimensions(env)
+    finally:
+        env.close()
+    return MLPPolicy(obs_dim, act_dim, hidden)
+
+
+class Trainer:
+    """One run: one environment × one condition × one seed, resumable from its run directory."""
+
+    def __init__(self, config: Config, store: RunStore, backend: Backend | None = None) -> None:
+        self.config = config.resolved()
+        self.store = store
+        c = self.config
+        self.policy = policy_for(c.env_id, c.policy.hidden)
+        self.es = OpenAIES(
+            self.policy.initial_params(stream(c.run.seed, Purpose.INIT)),
+            sigma=c.es.sigma,
+            stepsize=c.es.stepsize,
+            sample_size=c.es.sample_size,
+            weight_decay=c.es.weight_decay,
+            seed=c.run.seed,
+        )
+        self.normalizer = RunningNormalizer(self.policy.n_inputs)
+        self.counters = {"steps_es": 0, "steps_post": 0, "steps_features": 0, "wall_time": 0.0}
+        self.best_post_fitness = -np.inf
+        self._backend = backend
+        if store.has_checkpoint():
+            self._load(store.load_checkpoint())
+
+    # -- state -------------------------------------------------------------------------------
+
+    @property
+    def steps(self) -> int:
+        return int(self.counters["steps_es"] + self.counters["steps_post"] + self.counters["steps_features"])
+
+    @property
+    def finished(self) -> bool:
+        return self.steps >= self.config.run.steps
+
+    def state_dict(self) -> dict[str, dict[str, np.ndarray]]:
+        trainer = {k: np.array(v) for k, v in self.counters.items()}
+        trainer["best_post_fitness"] = np.array(self.best_post_fitness)
+        return {"es": self.es.state_dict(), "normalizer": self.normalizer.state_dict(), "trainer": trainer}
+
+    def _load(self, state: dict[str, dict[str, np.ndarray]]) -> None:
+        self.es.load_state_dict(state["es"])
+        self.normalizer.load_state_dict(state["normalizer"])
+        trainer = state["trainer"]
+        for key in self.counters:
+            self.counters[key] = type(self.counters[key])(trainer[key])
+        self.best_post_fitness = float(trainer["best_post_fitness"])
+        self.store.truncate_metrics(self.es.generation)
+
+    # -- the loop ----------------------------------------------------------------------------
+
+    def run(self, on_generation: GenerationCallback | None = None) -> None:
+        backend = self._backend or make_backend(
+            self.config.parallel.backend, evaluator_spec(self.config), int(self.config.parallel.workers)
+        )
+        try:
+            while not self.finished:
+                row = self.generation(backend)
+                if on_generation is not None:
+                    on_generation(row)
+        finally:
+            if self._backend is None:
+                backend.close()
+
+    def generation(self, backend: Backend) -> dict[str, Any]:
+        started = time.perf_counter()
+        c, t = self.config, self.es.generation + 1
+        population = self.es.ask()
+        norm = self._norm_arrays()
+        samples = backend.evaluate(self._sample_episodes(population, t, norm))
+        fitness = samples.returns.reshape(len(population), c.eval.episodes).mean(axis=1)
+        self.es.tell(fitness)
+
+        best = int(np.argmax(fitness))
+        post = self.post_evaluate(backend, population[best], norm)
+        if post > self.best_post_fitness:
+            self.best_post_fitness = post
+            self.store.save_best(self._agent(population[best], norm, post, t).to_arrays())
+        self.normalizer.update(samples.input_sum, samples.input_sumsq, samples.input_count)
+
+        self.counters["steps_es"] += int(samples.steps.sum())
+        self.counters["wall_time"] += time.perf_counter() - started
+        row = {
+            "generation": t,
+            "steps": self.steps,
+            **{k: self.counters[k] for k in ("steps_es", "steps_post", "steps_features")},
+            "best_post_fitness": self.best_post_fitness,
+            "gen_post_fitness": post,
+            "gen_best_fitness": float(fitness[best]),
+            "gen_mean_fitness": float(fitness.mean()),
+            "center_norm": float(np.linalg.norm(self.es.center)),
+            "wall_time": self.counters["wall_time"],
+        }
+        self.store.append_metrics(row)
+        self.store.save_checkpoint(self.state_dict())
+        return row
+
+    def post_evaluate(self, backend: Backend, params: np.ndarray, norm) -> float:
+        """Mean return of `params` over the fixed post-evaluation seeds (the same every generation,
+        so the best-so-far curve compares agents on equal terms)."""
+        seeds = episode_seeds(self.config.run.seed, Purpose.POST_EPISODES, 0, self.config.eval.post_episodes)
+        results = backend.evaluate(self._agent(params, norm, 0.0, 0).episodes(seeds))
+        self.counters["steps_post"] += int(results.steps.sum())
+        return float(results.returns.mean())
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def _norm_arrays(self) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+        return self.normalizer.transform_arrays() if self.config.policy.normalize else (None, None)
+
+    def _sample_episodes(self, population: np.ndarray, t: int, norm) -> EpisodeBatch:
+        """Each individual plays eval.episodes episodes; the two members of a mirrored pair play the
+        same seeds. A share `normalize_fraction` of the episodes collects input statistics."""
+        c = self.config
+        episodes = c.eval.episodes
+        pair_seeds = episode_seeds(c.run.seed, Purpose.ES_EPISODES, t, c.es.sample_size * episodes)
+        seeds = np.repeat(pair_seeds.reshape(c.es.sample_size, 1, episodes), 2, axis=1).ravel()
+        collect = np.zeros(seeds.size, dtype=bool)
+        if c.policy.normalize:
+            collect = stream(c.run.seed, Purpose.NORMALIZATION, t).random(seeds.size) < c.policy.normalize_fraction
+        return EpisodeBatch(np.repeat(population, episodes, axis=0), seeds, norm[0], norm[1], collect)
+
+    def _agent(self, params: np.ndarray, norm, fitness: float, generation: int) -> Agent:
+        return Agent(
+            env_id=self.config.env_id,
+            condition=self.config.run.condition,
+            hidden=self.config.policy.hidden,
+            params=np.asarray(params),
+            norm_mean=norm[0],
+            norm_inv_std=norm[1],
+            fitness=fitness,
+            generation=generation,
+        )

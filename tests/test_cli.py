@@ -1,0 +1,111 @@
+"""The command line as a user meets it: real subprocesses, exit codes, one-line errors."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from evofeat.store import RunStore
+
+TINY = ["--set", "es.sample_size=3", "--set", "eval.max_steps=40", "--set", "eval.post_episodes=2", "--backend", "serial"]
+
+
+def evofeat(*args, cwd=None):
+    env = dict(os.environ, COLUMNS="200")
+    return subprocess.run(
+        [sys.executable, "-c", "from evofeat.cli import main; main()", *map(str, args)],
+        capture_output=True, text=True, cwd=cwd, env=env, timeout=300,
+    )
+
+
+def assert_one_line_error(result, *fragments):
+    assert result.returncode == 2, result.stderr + result.stdout
+    assert "Traceback" not in result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    for fragment in fragments:
+        assert fragment in lines[0]
+
+
+@pytest.mark.parametrize(
+    "args, fragments",
+    [
+        (["--env", "nope"], ["'nope'", "walker2d"]),
+        (["--condition", "XYZ"], ["'XYZ'", "StS*"]),
+        (["--condition", "StS*"], ["not implemented yet", "EtE"]),
+        (["--steps", "0"], ["run.steps", "greater than 0"]),
+        (["--set", "es.nonsense=1"], ["es.nonsense", "sample_size"]),
+        (["--set", "es.sample_size=many"], ["es.sample_size", "'many'"]),
+        (["--set", "nosuch.key=1"], ["'nosuch'", "policy"]),
+        (["--set", "justtext"], ["section.key=value"]),
+        (["no/such/preset.toml"], ["no/such/preset.toml", "presets/quick/walker2d.toml"]),
+    ],
+)
+def test_bad_train_input_is_one_line_and_exit_2(tmp_path, args, fragments):
+    result = evofeat("train", *args, "--out", tmp_path)
+    assert_one_line_error(result, *fragments)
+    assert not any(tmp_path.iterdir()), "nothing may be written for bad input"
+
+
+def test_train_resume_eval_and_protection_of_existing_runs(tmp_path):
+    straight = evofeat("train", "--steps", 900, "--seed", 2, "--out", tmp_path / "a", *TINY)
+    assert straight.returncode == 0, straight.stderr
+    assert "run directory:" in straight.stdout
+
+    short = evofeat("train", "--steps", 400, "--seed", 2, "--out", tmp_path / "b", *TINY)
+    assert short.returncode == 0, short.stderr
+    run = tmp_path / "b" / "walker2d-EtE-s2"
+    resumed = evofeat("resume", run, "--steps", 900, "--backend", "serial")
+    assert resumed.returncode == 0, resumed.stderr
+
+    a = RunStore(tmp_path / "a" / "walker2d-EtE-s2").read_metrics()
+    b = RunStore(run).read_metrics()
+    for rows in (a, b):
+        for row in rows:
+            row.pop("wall_time")
+    assert a == b and len(a) >= 3
+
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    again = evofeat("train", "--steps", 900, "--seed", 2, "--out", tmp_path / "b", *TINY)
+    assert_one_line_error(again, "already exists", "evofeat resume")
+    assert before == {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+
+    evaluated = evofeat("eval", run, "--episodes", 3, "--backend", "serial")
+    assert evaluated.returncode == 0, evaluated.stderr
+    assert "mean return" in evaluated.stdout and evaluated.stdout.count("episode ") == 3
+
+
+def test_resume_and_eval_refuse_missing_or_corrupt_runs(tmp_path):
+    assert_one_line_error(evofeat("resume", tmp_path / "missing"), "missing", "not an evofeat run")
+    assert_one_line_error(evofeat("eval", tmp_path / "missing"), "not an evofeat run")
+
+    ok = evofeat("train", "--steps", 100, "--out", tmp_path, *TINY)
+    assert ok.returncode == 0, ok.stderr
+    run = tmp_path / "walker2d-EtE-s1"
+    (run / "checkpoint" / "state.npz").write_bytes(b"not a zip file")
+    (run / "best.npz").write_bytes(b"garbage")
+    assert_one_line_error(evofeat("resume", run, "--steps", 1000), "corrupted")
+    assert_one_line_error(evofeat("eval", run), "corrupted")
+    assert (run / "best.npz").read_bytes() == b"garbage"
+
+
+def test_envs_lists_the_paper_walkers():
+    result = evofeat("envs")
+    assert result.returncode == 0, result.stderr
+    for fragment in ("walker2d", "evofeat/Walker2DBullet-v0", "halfcheetah", "26"):
+        assert fragment in result.stdout
+    assert result.stderr == ""
+
+
+def test_presets_resolve_and_validate():
+    from evofeat.config import load_config
+
+    for name in ("presets/paper/walker2d.toml", "paper/halfcheetah", "presets/quick/walker2d.toml"):
+        config = load_config(name)
+        assert config.run.condition == "EtE"
+    paper = load_config("presets/paper/walker2d.toml")
+    assert paper.run.steps == 50_000_000 and paper.eval.episodes == 1 and paper.eval.post_episodes == 3
+    assert np.isclose(paper.es.sigma, 0.02)

@@ -1,0 +1,72 @@
+"""Determinism of whole runs: across worker counts and across a stop and resume."""
+
+import numpy as np
+
+from evofeat.store import RunStore, load_npz
+from evofeat.train import Trainer
+
+STABLE_COLUMNS = [
+    "generation", "steps", "steps_es", "steps_post", "steps_features", "best_post_fitness",
+    "gen_post_fitness", "gen_best_fitness", "gen_mean_fitness", "center_norm",
+]
+
+
+def metrics_without_time(store):
+    return [{k: row[k] for k in STABLE_COLUMNS} for row in store.read_metrics()]
+
+
+def train(tmp_path, name, config):
+    store = RunStore.create(tmp_path / name, config.resolved())
+    Trainer(config, store).run()
+    return store
+
+
+def test_metrics_rows_and_budget(tmp_path, tiny_config):
+    store = train(tmp_path, "a", tiny_config())
+    rows = store.read_metrics()
+    assert len(rows) >= 3
+    assert [r["generation"] for r in rows] == list(range(1, len(rows) + 1))
+    for r in rows:
+        assert r["steps"] == r["steps_es"] + r["steps_post"] + r["steps_features"]
+    assert rows[-1]["steps"] >= 700 > rows[-2]["steps"]
+    best = [r["best_post_fitness"] for r in rows]
+    assert best == list(np.maximum.accumulate([r["gen_post_fitness"] for r in rows]))
+    agent = load_npz(store.best_path)
+    assert float(agent["fitness"]) == best[-1]
+
+
+def test_same_metrics_with_one_and_two_workers(tmp_path, tiny_config):
+    serial = train(tmp_path, "serial", tiny_config())
+    pooled = train(tmp_path, "pool", tiny_config(parallel__backend="processes", parallel__workers=2))
+    assert metrics_without_time(serial) == metrics_without_time(pooled)
+    a, b = load_npz(serial.best_path), load_npz(pooled.best_path)
+    np.testing.assert_array_equal(a["params"], b["params"])
+
+
+def test_resume_gives_the_same_run_as_never_stopping(tmp_path, tiny_config):
+    straight = train(tmp_path, "straight", tiny_config())
+
+    config = tiny_config()
+    stopped = RunStore.create(tmp_path / "stopped", config.resolved())
+    trainer = Trainer(config, stopped)
+    from evofeat.rollout import SerialBackend
+    from evofeat.train import evaluator_spec
+
+    backend = SerialBackend(evaluator_spec(trainer.config))
+    trainer.generation(backend)
+    trainer.generation(backend)
+    # a crash after the metrics row of generation 3 was written but before its checkpoint
+    trainer.store.save_checkpoint(trainer.state_dict())
+    saved = trainer.state_dict()
+    trainer.generation(backend)
+    stopped.save_checkpoint(saved)
+    backend.close()
+
+    resumed = Trainer(config, RunStore.open(stopped.path))
+    assert resumed.es.generation == 2
+    resumed.run()
+    assert metrics_without_time(stopped) == metrics_without_time(straight)
+    np.testing.assert_array_equal(
+        load_npz(straight.checkpoint_path)["es/center"], load_npz(stopped.checkpoint_path)["es/center"]
+    )
+    np.testing.assert_array_equal(load_npz(straight.best_path)["params"], load_npz(stopped.best_path)["params"])

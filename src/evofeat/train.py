@@ -8,6 +8,7 @@ resumed run recomputes exactly what an uninterrupted run would have.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from collections.abc import Callable
 from typing import Any
 
@@ -17,12 +18,22 @@ from evofeat.agent import Agent
 from evofeat.config import Config
 from evofeat.es import OpenAIES
 from evofeat.nets import MLPPolicy, RunningNormalizer
-from evofeat.rollout import Backend, EpisodeBatch, make_backend
+from evofeat.rollout import Backend, EpisodeBatch, EpisodeResults, make_backend
 from evofeat.rollout.lockstep import EvaluatorSpec, env_dimensions, make_env
 from evofeat.seeding import Purpose, episode_seeds, stream
 from evofeat.store import RunStore
 
 GenerationCallback = Callable[[dict[str, Any]], None]
+Norm = tuple[np.ndarray, np.ndarray] | tuple[None, None]
+
+
+@dataclass
+class Sampled:
+    """A generation's population, the normalisation it was evaluated with, and its results."""
+
+    population: np.ndarray
+    norm: Norm
+    results: EpisodeResults
 
 
 def evaluator_spec(config: Config) -> EvaluatorSpec:
@@ -97,38 +108,53 @@ class Trainer:
             self.config.parallel.backend, evaluator_spec(self.config), int(self.config.parallel.workers)
         )
         try:
+            sampled = None
             while not self.finished:
-                row = self.generation(backend)
+                row, sampled = self.generation(backend, sampled)
                 if on_generation is not None:
                     on_generation(row)
         finally:
             if self._backend is None:
                 backend.close()
 
-    def generation(self, backend: Backend) -> dict[str, Any]:
+    def generation(self, backend: Backend, sampled: Sampled | None = None) -> tuple[dict[str, Any], Sampled | None]:
+        """One generation. `sampled` is this generation's evaluated population when the previous
+        call already computed it; the return value is the next generation's, when computed here.
+
+        The post-evaluation of generation t runs in the same backend call as the samples of
+        generation t+1 (which depend only on the centre after tell and on the updated normaliser),
+        so workers never idle while a few post-evaluation episodes finish. Every episode depends on
+        its own seed alone, so the numbers are those of running them one after the other.
+        """
         started = time.perf_counter()
-        c, t = self.config, self.es.generation + 1
-        population = self.es.ask()
-        norm = self._norm_arrays()
-        samples = backend.evaluate(self._sample_episodes(population, t, norm))
-        fitness = samples.returns.reshape(len(population), c.eval.episodes).mean(axis=1)
+        t = self.es.generation + 1
+        if sampled is None:
+            sampled = self._sample(backend, [])[1]
+        fitness = sampled.results.returns.reshape(len(sampled.population), self.config.eval.episodes).mean(axis=1)
         self.es.tell(fitness)
+        self.normalizer.update(sampled.results.input_sum, sampled.results.input_sumsq, sampled.results.input_count)
+        self.counters["steps_es"] += int(sampled.results.steps.sum())
 
         best = int(np.argmax(fitness))
-        post = self.post_evaluate(backend, population[best], norm)
-        if post > self.best_post_fitness:
-            self.best_post_fitness = post
-            self.store.save_best(self._agent(population[best], norm, post, t).to_arrays())
-        self.normalizer.update(samples.input_sum, samples.input_sumsq, samples.input_count)
+        champion = self._agent(sampled.population[best], sampled.norm, 0.0, t)
+        post_batch = champion.episodes(self.post_seeds())
+        if self.steps < self.config.run.steps:
+            (post,), upcoming = self._sample(backend, [post_batch])
+        else:  # the budget ends with this generation: nothing to prefetch
+            post, upcoming = backend.evaluate(post_batch), None
+        self.counters["steps_post"] += int(post.steps.sum())
+        champion.fitness = float(post.returns.mean())
+        if champion.fitness > self.best_post_fitness:
+            self.best_post_fitness = champion.fitness
+            self.store.save_best(champion.to_arrays())
 
-        self.counters["steps_es"] += int(samples.steps.sum())
         self.counters["wall_time"] += time.perf_counter() - started
         row = {
             "generation": t,
             "steps": self.steps,
             **{k: self.counters[k] for k in ("steps_es", "steps_post", "steps_features")},
             "best_post_fitness": self.best_post_fitness,
-            "gen_post_fitness": post,
+            "gen_post_fitness": champion.fitness,
             "gen_best_fitness": float(fitness[best]),
             "gen_mean_fitness": float(fitness.mean()),
             "center_norm": float(np.linalg.norm(self.es.center)),
@@ -136,22 +162,26 @@ class Trainer:
         }
         self.store.append_metrics(row)
         self.store.save_checkpoint(self.state_dict())
-        return row
+        return row, upcoming
 
-    def post_evaluate(self, backend: Backend, params: np.ndarray, norm) -> float:
-        """Mean return of `params` over the fixed post-evaluation seeds (the same every generation,
-        so the best-so-far curve compares agents on equal terms)."""
-        seeds = episode_seeds(self.config.run.seed, Purpose.POST_EPISODES, 0, self.config.eval.post_episodes)
-        results = backend.evaluate(self._agent(params, norm, 0.0, 0).episodes(seeds))
-        self.counters["steps_post"] += int(results.steps.sum())
-        return float(results.returns.mean())
+    def post_seeds(self) -> np.ndarray:
+        """The post-evaluation seeds: the same every generation, so the best-so-far curve compares
+        agents on equal terms."""
+        return episode_seeds(self.config.run.seed, Purpose.POST_EPISODES, 0, self.config.eval.post_episodes)
+
+    def _sample(self, backend: Backend, others: list[EpisodeBatch]) -> tuple[list[EpisodeResults], Sampled]:
+        """Ask for the next population and evaluate it, in one backend call with `others`."""
+        population = self.es.ask()
+        norm = self._norm_arrays()
+        *done, results = backend.evaluate_many([*others, self._sample_episodes(population, self.es.generation + 1, norm)])
+        return done, Sampled(population, norm, results)
 
     # -- helpers -----------------------------------------------------------------------------
 
-    def _norm_arrays(self) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+    def _norm_arrays(self) -> Norm:
         return self.normalizer.transform_arrays() if self.config.policy.normalize else (None, None)
 
-    def _sample_episodes(self, population: np.ndarray, t: int, norm) -> EpisodeBatch:
+    def _sample_episodes(self, population: np.ndarray, t: int, norm: Norm) -> EpisodeBatch:
         """Each individual plays eval.episodes episodes; the two members of a mirrored pair play the
         same seeds. A share `normalize_fraction` of the episodes collects input statistics."""
         c = self.config
@@ -163,7 +193,7 @@ class Trainer:
             collect = stream(c.run.seed, Purpose.NORMALIZATION, t).random(seeds.size) < c.policy.normalize_fraction
         return EpisodeBatch(np.repeat(population, episodes, axis=0), seeds, norm[0], norm[1], collect)
 
-    def _agent(self, params: np.ndarray, norm, fitness: float, generation: int) -> Agent:
+    def _agent(self, params: np.ndarray, norm: Norm, fitness: float, generation: int) -> Agent:
         return Agent(
             env_id=self.config.env_id,
             condition=self.config.run.condition,

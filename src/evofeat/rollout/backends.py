@@ -15,7 +15,7 @@ from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec
 
 # Episodes end at different times: several chunks per worker, handed out as workers become free,
 # keep the cores busy to the end of a generation while each chunk stays large enough to batch.
-CHUNKS_PER_WORKER = 4
+CHUNKS_PER_WORKER = 8
 
 # One BLAS/OpenMP thread per worker: workers are already one per core.
 SINGLE_THREAD_ENV = {
@@ -28,6 +28,10 @@ class Backend(Protocol):
     workers: int
 
     def evaluate(self, batch: EpisodeBatch) -> EpisodeResults: ...
+
+    def evaluate_many(self, batches: list[EpisodeBatch]) -> list[EpisodeResults]:
+        """Several batches in one call, so workers move from one to the next without waiting."""
+        ...
 
     def close(self) -> None: ...
 
@@ -42,6 +46,9 @@ class SerialBackend:
 
     def evaluate(self, batch: EpisodeBatch) -> EpisodeResults:
         return self._evaluator.run(batch)
+
+    def evaluate_many(self, batches: list[EpisodeBatch]) -> list[EpisodeResults]:
+        return [self._evaluator.run(b) for b in batches]
 
     def close(self) -> None:
         self._evaluator.close()
@@ -79,8 +86,12 @@ class ProcessBackend:
                     os.environ[name] = value
 
     def evaluate(self, batch: EpisodeBatch) -> EpisodeResults:
-        chunks = batch.split(self.workers * CHUNKS_PER_WORKER)
-        return EpisodeResults.concatenate(list(self._pool.imap(_run_chunk, chunks, chunksize=1)))
+        return self.evaluate_many([batch])[0]
+
+    def evaluate_many(self, batches: list[EpisodeBatch]) -> list[EpisodeResults]:
+        split = [b.split(self.workers * CHUNKS_PER_WORKER) for b in batches]
+        results = iter(self._pool.imap(_run_chunk, [c for chunks in split for c in chunks], chunksize=1))
+        return [EpisodeResults.concatenate([next(results) for _ in chunks]) for chunks in split]
 
     def close(self) -> None:
         self._pool.terminate()

@@ -35,7 +35,7 @@ def assert_one_line_error(result, *fragments):
     [
         (["--env", "nope"], ["'nope'", "walker2d"]),
         (["--condition", "XYZ"], ["'XYZ'", "StS*"]),
-        (["--condition", "StS*"], ["not implemented yet", "EtE"]),
+        (["--set", "features.device=tpu"], ["features.device", "cuda"]),
         (["--steps", "0"], ["run.steps", "greater than 0"]),
         (["--set", "es.nonsense=1"], ["es.nonsense", "sample_size"]),
         (["--set", "es.sample_size=many"], ["es.sample_size", "'many'"]),
@@ -66,7 +66,8 @@ def test_train_resume_eval_and_protection_of_existing_runs(tmp_path):
     for rows in (a, b):
         for row in rows:
             row.pop("wall_time")
-    assert a == b and len(a) >= 3
+    assert len(a) >= 3
+    np.testing.assert_equal(a, b)  # NaN (no extractor in EtE) equals NaN here
 
     before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
     again = evofeat("train", "--steps", 900, "--seed", 2, "--out", tmp_path / "b", *TINY)

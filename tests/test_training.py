@@ -8,6 +8,7 @@ from evofeat.train import Trainer
 STABLE_COLUMNS = [
     "generation", "steps", "steps_es", "steps_post", "steps_features", "best_post_fitness",
     "gen_post_fitness", "gen_best_fitness", "gen_mean_fitness", "center_norm",
+    "feature_mse_policy", "feature_mse_buffer",
 ]
 
 
@@ -38,7 +39,7 @@ def test_metrics_rows_and_budget(tmp_path, tiny_config):
 def test_same_metrics_with_one_and_two_workers(tmp_path, tiny_config):
     serial = train(tmp_path, "serial", tiny_config())
     pooled = train(tmp_path, "pool", tiny_config(parallel__backend="processes", parallel__workers=2))
-    assert metrics_without_time(serial) == metrics_without_time(pooled)
+    np.testing.assert_equal(metrics_without_time(serial), metrics_without_time(pooled))
     a, b = load_npz(serial.best_path), load_npz(pooled.best_path)
     np.testing.assert_array_equal(a["params"], b["params"])
 
@@ -65,7 +66,7 @@ def test_resume_gives_the_same_run_as_never_stopping(tmp_path, tiny_config):
     resumed = Trainer(config, RunStore.open(stopped.path))
     assert resumed.es.generation == 2
     resumed.run()
-    assert metrics_without_time(stopped) == metrics_without_time(straight)
+    np.testing.assert_equal(metrics_without_time(stopped), metrics_without_time(straight))
     np.testing.assert_array_equal(
         load_npz(straight.checkpoint_path)["es/center"], load_npz(stopped.checkpoint_path)["es/center"]
     )

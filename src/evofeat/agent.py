@@ -1,6 +1,7 @@
-"""A saved agent (best.npz): the policy's parameters and what it needs to act as it was evolved.
+"""A saved agent (best.npz): the policy's parameters and everything it needs to act exactly as it
+was evolved: input normalisation and the numpy weights of its feature extractor.
 
-Stored as plain arrays (no pickle); later feature extractors add their exported weights here.
+Stored as plain arrays (no pickle).
 """
 
 from __future__ import annotations
@@ -10,7 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from evofeat.errors import EvofeatError
+from evofeat.nets.feature_kernels import ExtractorWeights
 from evofeat.rollout.lockstep import EpisodeBatch
+
+EXTRACTOR_PREFIX = "extractor/"
 
 
 @dataclass
@@ -23,6 +27,7 @@ class Agent:
     norm_inv_std: np.ndarray | None
     fitness: float
     generation: int
+    extractor: ExtractorWeights | None = None
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         arrays = {
@@ -36,11 +41,22 @@ class Agent:
         if self.norm_mean is not None:
             arrays["norm_mean"] = self.norm_mean
             arrays["norm_inv_std"] = self.norm_inv_std
+        if self.extractor is not None:
+            arrays["extractor_kind"] = np.array(self.extractor.kind)
+            arrays["extractor_version"] = np.array(self.extractor.version)
+            arrays.update({EXTRACTOR_PREFIX + k: v for k, v in self.extractor.arrays.items()})
         return arrays
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> Agent:
         try:
+            extractor = None
+            if "extractor_kind" in arrays:
+                extractor = ExtractorWeights(
+                    kind=str(arrays["extractor_kind"]),
+                    arrays={k[len(EXTRACTOR_PREFIX):]: v for k, v in arrays.items() if k.startswith(EXTRACTOR_PREFIX)},
+                    version=int(arrays["extractor_version"]),
+                )
             return cls(
                 env_id=str(arrays["env_id"]),
                 condition=str(arrays["condition"]),
@@ -50,6 +66,7 @@ class Agent:
                 norm_inv_std=arrays.get("norm_inv_std"),
                 fitness=float(arrays["fitness"]),
                 generation=int(arrays["generation"]),
+                extractor=extractor,
             )
         except KeyError as err:
             raise EvofeatError(f"agent file lacks {err.args[0]!r}: not an evofeat agent") from None
@@ -62,5 +79,5 @@ class Agent:
             seeds=seeds,
             norm_mean=self.norm_mean,
             norm_inv_std=self.norm_inv_std,
-            collect=np.zeros(seeds.size, dtype=bool),
+            extractor=self.extractor,
         )

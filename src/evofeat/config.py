@@ -23,7 +23,6 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 CONDITIONS = ("EtE", "AE", "AE*", "AE-FM", "AE-FM*", "StS", "StS*", "FStS", "FStS*")
-IMPLEMENTED_CONDITIONS = ("EtE",)
 PRESETS_DIR = Path(__file__).parent / "presets"
 
 
@@ -49,10 +48,6 @@ class RunSection(_Section):
     def _known_condition(cls, value: str) -> str:
         if value not in CONDITIONS:
             raise ValueError(f"unknown condition {value!r}: use one of {', '.join(CONDITIONS)}")
-        if value not in IMPLEMENTED_CONDITIONS:
-            raise ValueError(
-                f"condition {value!r} is not implemented yet: use one of {', '.join(IMPLEMENTED_CONDITIONS)}"
-            )
         return value
 
 
@@ -81,11 +76,36 @@ class ParallelSection(_Section):
     workers: int | None = Field(None, ge=1, description="None: one per core")
 
 
+class FeaturesSection(_Section):
+    """Feature learning (DESIGN §4–5); ignored by EtE."""
+
+    hidden: int = Field(50, ge=1)
+    window: int = Field(5, ge=1)
+    random_episodes: int = Field(1000, ge=1, description="random-action episodes of the initial dataset")
+    pretrain_epochs: int = Field(500, ge=0)
+    continual_epochs: int = Field(10, ge=0, description="epochs per generation in * conditions")
+    replace_fraction: float = Field(0.01, gt=0, le=1, description="share of the buffer renewed per generation")
+    segment_steps: int = Field(100, ge=1, description="policy data enter the buffer as segments of this length")
+    sequence_steps: int = Field(50, ge=1, description="AE-FM trains on chunks of this many steps")
+    batch_size: int = Field(50, ge=1)
+    lr: float = Field(1e-3, gt=0)
+    max_updates: int | None = Field(None, ge=1, description="cap on minibatch updates per training phase")
+    device: str = "cpu"
+
+    @field_validator("device")
+    @classmethod
+    def _known_device(cls, value: str) -> str:
+        if value != "cpu" and not value.startswith("cuda"):
+            raise ValueError(f"unknown device {value!r}: use cpu or cuda[:N]")
+        return value
+
+
 class Config(_Section):
     run: RunSection = RunSection()
     es: ESSection = ESSection()
     policy: PolicySection = PolicySection()
     eval: EvalSection = EvalSection()
+    features: FeaturesSection = FeaturesSection()
     parallel: ParallelSection = ParallelSection()
 
     @property

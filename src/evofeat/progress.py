@@ -6,6 +6,7 @@ every few seconds, so long runs stay readable in both.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -39,10 +40,12 @@ class TrainingProgress:
             return "gen     0  starting workers…"
         elapsed = time.perf_counter() - self._start
         rate = (row["steps"] - self._start_steps) / elapsed if elapsed > 0 else 0.0
+        mse = row.get("feature_mse_policy", math.nan)
         return (
             f"gen {int(row['generation']):5d}  steps {int(row['steps']):,}/{self.budget:,}  "
             f"best {row['best_post_fitness']:9.2f}  gen-post {row['gen_post_fitness']:9.2f}  "
-            f"{rate:,.0f} steps/s"
+            + ("" if math.isnan(mse) else f"mse {mse:.4f}  ")
+            + f"{rate:,.0f} steps/s"
         )
 
     def __enter__(self) -> TrainingProgress:

@@ -17,7 +17,11 @@ class Purpose(IntEnum):
     POST_EPISODES = 2
     NORMALIZATION = 3
     EVAL_EPISODES = 4
-    ACTION_NOISE = 5
+    ACTION_NOISE = 5  # also the random actions of the initial dataset's episodes
+    RANDOM_EPISODES = 6
+    FEATURE_EPISODES = 7
+    FEATURE_TRAINING = 8
+    FEATURE_INIT = 9
 
 
 def stream(run_seed: int, purpose: Purpose, generation: int = 0) -> np.random.Generator:

@@ -29,6 +29,9 @@ METRICS_COLUMNS = (
     "gen_best_fitness",
     "gen_mean_fitness",
     "center_norm",
+    "feature_mse_policy",
+    "feature_mse_buffer",
+    "feature_train_time",
     "wall_time",
 )
 

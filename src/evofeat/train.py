@@ -1,15 +1,16 @@
-"""The generation loop (DESIGN §1): ask, evaluate, tell, post-evaluate, record.
+"""The generation loop (DESIGN §1): ask, evaluate, tell, post-evaluate, (collect, train features),
+record.
 
-The Trainer is the only place where the strategy, the evaluator and the run store meet; each is
-usable alone. All randomness comes from streams named by (run seed, purpose, generation), so a
-resumed run recomputes exactly what an uninterrupted run would have.
+The Trainer is the only place where the strategy, the evaluator, the feature phase and the run
+store meet; each is usable alone. All randomness comes from streams named by (run seed, purpose,
+generation), so a resumed run recomputes exactly what an uninterrupted run would have.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,7 @@ import numpy as np
 from evofeat.agent import Agent
 from evofeat.config import Config
 from evofeat.es import OpenAIES
+from evofeat.features.phase import FeatureLearning, uses_extractor
 from evofeat.nets import MLPPolicy, RunningNormalizer
 from evofeat.rollout import Backend, EpisodeBatch, EpisodeResults, make_backend
 from evofeat.rollout.lockstep import EvaluatorSpec, env_dimensions, make_env
@@ -25,6 +27,7 @@ from evofeat.store import RunStore
 
 GenerationCallback = Callable[[dict[str, Any]], None]
 Norm = tuple[np.ndarray, np.ndarray] | tuple[None, None]
+FEATURE_COLUMNS = ("feature_mse_policy", "feature_mse_buffer", "feature_train_time")
 
 
 @dataclass
@@ -45,13 +48,12 @@ def evaluator_spec(config: Config) -> EvaluatorSpec:
     )
 
 
-def policy_for(env_id: str, hidden: int) -> MLPPolicy:
+def env_dims(env_id: str) -> tuple[int, int]:
     env = make_env(env_id)
     try:
-        obs_dim, act_dim = env_dimensions(env)
+        return env_dimensions(env)
     finally:
         env.close()
-    return MLPPolicy(obs_dim, act_dim, hidden)
 
 
 class Trainer:
@@ -61,7 +63,13 @@ class Trainer:
         self.config = config.resolved()
         self.store = store
         c = self.config
-        self.policy = policy_for(c.env_id, c.policy.hidden)
+        obs_dim, act_dim = env_dims(c.env_id)
+        self.features = (
+            FeatureLearning(c.run.condition, c.features, obs_dim, act_dim, c.run.seed)
+            if uses_extractor(c.run.condition)
+            else None
+        )
+        self.policy = MLPPolicy(self.features.feature_dim if self.features else obs_dim, act_dim, c.policy.hidden)
         self.es = OpenAIES(
             self.policy.initial_params(stream(c.run.seed, Purpose.INIT)),
             sigma=c.es.sigma,
@@ -73,6 +81,7 @@ class Trainer:
         self.normalizer = RunningNormalizer(self.policy.n_inputs)
         self.counters = {"steps_es": 0, "steps_post": 0, "steps_features": 0, "wall_time": 0.0}
         self.best_post_fitness = -np.inf
+        self.pretrained = self.features is None
         self._backend = backend
         if store.has_checkpoint():
             self._load(store.load_checkpoint())
@@ -85,12 +94,15 @@ class Trainer:
 
     @property
     def finished(self) -> bool:
-        return self.steps >= self.config.run.steps
+        return self.pretrained and self.steps >= self.config.run.steps
 
     def state_dict(self) -> dict[str, dict[str, np.ndarray]]:
         trainer = {k: np.array(v) for k, v in self.counters.items()}
         trainer["best_post_fitness"] = np.array(self.best_post_fitness)
-        return {"es": self.es.state_dict(), "normalizer": self.normalizer.state_dict(), "trainer": trainer}
+        state = {"es": self.es.state_dict(), "normalizer": self.normalizer.state_dict(), "trainer": trainer}
+        if self.features is not None:
+            state.update(self.features.state_dict())
+        return state
 
     def _load(self, state: dict[str, dict[str, np.ndarray]]) -> None:
         self.es.load_state_dict(state["es"])
@@ -99,6 +111,9 @@ class Trainer:
         for key in self.counters:
             self.counters[key] = type(self.counters[key])(trainer[key])
         self.best_post_fitness = float(trainer["best_post_fitness"])
+        if self.features is not None:
+            self.features.load_state_dict(state)
+            self.pretrained = True
         self.store.truncate_metrics(self.es.generation)
 
     # -- the loop ----------------------------------------------------------------------------
@@ -108,6 +123,8 @@ class Trainer:
             self.config.parallel.backend, evaluator_spec(self.config), int(self.config.parallel.workers)
         )
         try:
+            if not self.pretrained:
+                self.pretrain(backend)
             sampled = None
             while not self.finished:
                 row, sampled = self.generation(backend, sampled)
@@ -117,14 +134,25 @@ class Trainer:
             if self._backend is None:
                 backend.close()
 
+    def pretrain(self, backend: Backend) -> None:
+        """Random-action dataset and pre-training of the extractor; checkpointed as generation 0."""
+        started = time.perf_counter()
+        data = backend.evaluate(self.features.random_batch())
+        self.counters["steps_features"] += int(data.steps.sum())
+        self.features.pretrain(data.trajectories)
+        self.pretrained = True
+        self.counters["wall_time"] += time.perf_counter() - started
+        self.store.save_checkpoint(self.state_dict())
+
     def generation(self, backend: Backend, sampled: Sampled | None = None) -> tuple[dict[str, Any], Sampled | None]:
         """One generation. `sampled` is this generation's evaluated population when the previous
         call already computed it; the return value is the next generation's, when computed here.
 
-        The post-evaluation of generation t runs in the same backend call as the samples of
-        generation t+1 (which depend only on the centre after tell and on the updated normaliser),
-        so workers never idle while a few post-evaluation episodes finish. Every episode depends on
-        its own seed alone, so the numbers are those of running them one after the other.
+        When the extractor does not change between generations, the post-evaluation (and feature
+        data) of generation t run in the same backend call as the samples of generation t+1, which
+        depend only on the centre after tell and on the updated normaliser: workers never idle
+        while a few post-evaluation episodes finish. Every episode depends on its own seed alone,
+        so the numbers are those of running them one after the other.
         """
         started = time.perf_counter()
         t = self.es.generation + 1
@@ -132,21 +160,31 @@ class Trainer:
             sampled = self._sample(backend, [])[1]
         fitness = sampled.results.returns.reshape(len(sampled.population), self.config.eval.episodes).mean(axis=1)
         self.es.tell(fitness)
-        self.normalizer.update(sampled.results.input_sum, sampled.results.input_sumsq, sampled.results.input_count)
+        r = sampled.results
+        self.normalizer.update(r.input_sum.sum(axis=0), r.input_sumsq.sum(axis=0), r.input_count.sum())
         self.counters["steps_es"] += int(sampled.results.steps.sum())
 
         best = int(np.argmax(fitness))
         champion = self._agent(sampled.population[best], sampled.norm, 0.0, t)
-        post_batch = champion.episodes(self.post_seeds())
-        if self.steps < self.config.run.steps:
-            (post,), upcoming = self._sample(backend, [post_batch])
-        else:  # the budget ends with this generation: nothing to prefetch
-            post, upcoming = backend.evaluate(post_batch), None
+        batches = [champion.episodes(self.post_seeds())]
+        mean_length = float(sampled.results.steps.mean())
+        if self.features is not None:
+            batches.append(self._collect_batch(t, 0, self.features.needed, mean_length))
+        prefetch = self.steps < self.config.run.steps and not (self.features and self.features.continual)
+        if prefetch:
+            results, upcoming = self._sample(backend, batches)
+        else:
+            results, upcoming = backend.evaluate_many(batches), None
+        post = results[0]
         self.counters["steps_post"] += int(post.steps.sum())
         champion.fitness = float(post.returns.mean())
         if champion.fitness > self.best_post_fitness:
             self.best_post_fitness = champion.fitness
             self.store.save_best(champion.to_arrays())
+
+        feature_metrics = {name: float("nan") for name in FEATURE_COLUMNS}
+        if self.features is not None:
+            feature_metrics = self.features.learn(self._collect(backend, t, results[1], mean_length), t)
 
         self.counters["wall_time"] += time.perf_counter() - started
         row = {
@@ -158,6 +196,7 @@ class Trainer:
             "gen_best_fitness": float(fitness[best]),
             "gen_mean_fitness": float(fitness.mean()),
             "center_norm": float(np.linalg.norm(self.es.center)),
+            **feature_metrics,
             "wall_time": self.counters["wall_time"],
         }
         self.store.append_metrics(row)
@@ -169,6 +208,8 @@ class Trainer:
         agents on equal terms."""
         return episode_seeds(self.config.run.seed, Purpose.POST_EPISODES, 0, self.config.eval.post_episodes)
 
+    # -- helpers -----------------------------------------------------------------------------
+
     def _sample(self, backend: Backend, others: list[EpisodeBatch]) -> tuple[list[EpisodeResults], Sampled]:
         """Ask for the next population and evaluate it, in one backend call with `others`."""
         population = self.es.ask()
@@ -176,7 +217,21 @@ class Trainer:
         *done, results = backend.evaluate_many([*others, self._sample_episodes(population, self.es.generation + 1, norm)])
         return done, Sampled(population, norm, results)
 
-    # -- helpers -----------------------------------------------------------------------------
+    def _collect_batch(self, t: int, round_: int, remaining: int, mean_length: float) -> EpisodeBatch:
+        return self.features.collect_batch(self.es.center, self._norm_arrays(), t, round_, remaining, mean_length)
+
+    def _collect(self, backend: Backend, t: int, first: EpisodeResults, mean_length: float) -> list:
+        """The centroid's episodes of this generation, topped up until `needed` transitions."""
+        trajectories, round_ = [], 0
+        results = first
+        while True:
+            self.counters["steps_features"] += int(results.steps.sum())
+            trajectories += results.trajectories
+            remaining = self.features.needed - sum(len(a) for _, a in trajectories)
+            if remaining <= 0:
+                return trajectories
+            round_ += 1
+            results = backend.evaluate(self._collect_batch(t, round_, remaining, mean_length))
 
     def _norm_arrays(self) -> Norm:
         return self.normalizer.transform_arrays() if self.config.policy.normalize else (None, None)
@@ -191,7 +246,14 @@ class Trainer:
         collect = np.zeros(seeds.size, dtype=bool)
         if c.policy.normalize:
             collect = stream(c.run.seed, Purpose.NORMALIZATION, t).random(seeds.size) < c.policy.normalize_fraction
-        return EpisodeBatch(np.repeat(population, episodes, axis=0), seeds, norm[0], norm[1], collect)
+        return EpisodeBatch(
+            np.repeat(population, episodes, axis=0),
+            seeds,
+            norm[0],
+            norm[1],
+            collect,
+            extractor=self.features.weights() if self.features else None,
+        )
 
     def _agent(self, params: np.ndarray, norm: Norm, fitness: float, generation: int) -> Agent:
         return Agent(
@@ -203,4 +265,5 @@ class Trainer:
             norm_inv_std=norm[1],
             fitness=fitness,
             generation=generation,
+            extractor=self.features.weights() if self.features else None,
         )

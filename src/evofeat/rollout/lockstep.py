@@ -6,11 +6,12 @@ still running, so per-individual overhead shrinks as K grows.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gymnasium
 import numpy as np
 
+from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
 from evofeat.nets.mlp_policy import MLPPolicy
 from evofeat.nets.normalizer import normalize
 from evofeat.seeding import Purpose
@@ -21,14 +22,20 @@ class EpisodeBatch:
     """K episodes to run: row k plays params[k] on an environment reset with seeds[k].
 
     `norm_mean`/`norm_inv_std` are None when input normalisation is off; `collect[k]` asks for the
-    input sums of episode k (for the running normaliser).
+    policy-input sums of episode k (for the running normaliser). `extractor` is None for EtE.
+    `record` asks for every episode's observations and actions (data for feature learning);
+    `random_actions` plays uniformly random actions instead of the policy (the initial dataset).
     """
 
     params: np.ndarray
     seeds: np.ndarray
-    norm_mean: np.ndarray | None
-    norm_inv_std: np.ndarray | None
-    collect: np.ndarray
+    norm_mean: np.ndarray | None = None
+    norm_inv_std: np.ndarray | None = None
+    collect: np.ndarray | None = None
+    extractor: ExtractorWeights | None = None
+    record: bool = False
+    random_actions: bool = False
+    max_steps: int | None = None
 
     def __len__(self) -> int:
         return int(self.seeds.shape[0])
@@ -37,8 +44,11 @@ class EpisodeBatch:
         """Contiguous, nearly equal chunks (empty ones dropped) for `parts` workers."""
         bounds = np.linspace(0, len(self), min(parts, len(self)) + 1).round().astype(int)
         return [
-            EpisodeBatch(
-                self.params[a:b], self.seeds[a:b], self.norm_mean, self.norm_inv_std, self.collect[a:b]
+            replace(
+                self,
+                params=self.params[a:b],
+                seeds=self.seeds[a:b],
+                collect=None if self.collect is None else self.collect[a:b],
             )
             for a, b in zip(bounds[:-1], bounds[1:])
             if b > a
@@ -47,20 +57,26 @@ class EpisodeBatch:
 
 @dataclass
 class EpisodeResults:
+    """Per-episode results. Input sums are kept per episode (K, d) and summed by the caller in
+    episode order, so the normaliser does not depend on how episodes were split among workers."""
+
     returns: np.ndarray
     steps: np.ndarray
     input_sum: np.ndarray
     input_sumsq: np.ndarray
-    input_count: float
+    input_count: np.ndarray
+    trajectories: list[tuple[np.ndarray, np.ndarray]] | None = None
 
     @staticmethod
     def concatenate(parts: list[EpisodeResults]) -> EpisodeResults:
+        recorded = [p.trajectories for p in parts if p.trajectories is not None]
         return EpisodeResults(
             returns=np.concatenate([p.returns for p in parts]),
             steps=np.concatenate([p.steps for p in parts]),
-            input_sum=np.sum([p.input_sum for p in parts], axis=0),
-            input_sumsq=np.sum([p.input_sumsq for p in parts], axis=0),
-            input_count=float(sum(p.input_count for p in parts)),
+            input_sum=np.concatenate([p.input_sum for p in parts]),
+            input_sumsq=np.concatenate([p.input_sumsq for p in parts]),
+            input_count=np.concatenate([p.input_count for p in parts]),
+            trajectories=[t for r in recorded for t in r] if recorded else None,
         )
 
 
@@ -99,60 +115,84 @@ class LockstepEvaluator:
         space = self._envs[0].action_space
         self._act_low = np.broadcast_to(space.low.ravel().astype(np.float64), (self.act_dim,))
         self._act_high = np.broadcast_to(space.high.ravel().astype(np.float64), (self.act_dim,))
-        self.policy = MLPPolicy(self.obs_dim, self.act_dim, spec.hidden)
+        self._kernel_key: tuple[str, int] | None = None
+        self._kernel = make_kernel(None, self.obs_dim)
 
     def _environments(self, count: int) -> list[gymnasium.Env]:
         while len(self._envs) < count:
             self._envs.append(make_env(self.spec.env_id))
         return self._envs[:count]
 
+    def kernel(self, weights: ExtractorWeights | None):
+        """The feature kernel for `weights`, rebuilt only when the extractor's version changes."""
+        key = None if weights is None else (weights.kind, weights.version)
+        if key != self._kernel_key:
+            self._kernel = make_kernel(weights, self.obs_dim)
+            self._kernel_key = key
+        return self._kernel
+
     def run(self, batch: EpisodeBatch) -> EpisodeResults:
         k = len(batch)
         envs = self._environments(k)
+        max_steps = batch.max_steps or self.spec.max_steps
+        kernel = self.kernel(batch.extractor)
+        policy = MLPPolicy(kernel.feature_dim, self.act_dim, self.spec.hidden)
         obs = np.empty((k, self.obs_dim))
         for i, env in enumerate(envs):
             obs[i] = np.asarray(env.reset(seed=int(batch.seeds[i]))[0]).ravel()
-        noise_rngs = (
-            [np.random.default_rng([int(s), int(Purpose.ACTION_NOISE)]) for s in batch.seeds]
-            if self.spec.action_noise > 0
-            else None
-        )
+        kernel.start(obs)
+        rngs = None
+        if batch.random_actions or self.spec.action_noise > 0:
+            rngs = [np.random.default_rng([int(s), int(Purpose.ACTION_NOISE)]) for s in batch.seeds]
+        trajectories = [([o.copy()], []) for o in obs] if batch.record else None
         returns = np.zeros(k)
         steps = np.zeros(k, dtype=np.int64)
-        input_sum = np.zeros(self.obs_dim)
-        input_sumsq = np.zeros(self.obs_dim)
-        input_count = 0
-        all_layers = self.policy.layers(batch.params)
-        active = np.arange(k)
+        input_sum = np.zeros((k, kernel.feature_dim))
+        input_sumsq = np.zeros((k, kernel.feature_dim))
+        input_count = np.zeros(k)
+        all_layers = None if batch.random_actions else policy.layers(batch.params)
         layers = all_layers
-        collect = batch.collect
+        collect_all = np.zeros(k, dtype=bool) if batch.collect is None else batch.collect
+        collect = collect_all
+        active = np.arange(k)
         while active.size:
-            x = obs[active]
-            if collect.any():
-                seen = x[collect]
-                input_sum += seen.sum(axis=0)
-                input_sumsq += (seen * seen).sum(axis=0)
-                input_count += seen.shape[0]
-            if batch.norm_mean is not None:
-                x = normalize(x, batch.norm_mean, batch.norm_inv_std)
-            actions = self.policy.forward_layers(layers, x)
-            if noise_rngs is not None:
-                for row, i in enumerate(active):
-                    actions[row] += noise_rngs[i].normal(0.0, self.spec.action_noise, self.act_dim)
-            np.clip(actions, self._act_low, self._act_high, out=actions)
+            x = kernel.features(active, obs[active])
+            if batch.random_actions:
+                actions = np.array([rngs[i].uniform(self._act_low, self._act_high) for i in active])
+            else:
+                if collect.any():
+                    seen, rows = x[collect], active[collect]
+                    input_sum[rows] += seen
+                    input_sumsq[rows] += seen * seen
+                    input_count[rows] += 1
+                if batch.norm_mean is not None:
+                    x = normalize(x, batch.norm_mean, batch.norm_inv_std)
+                actions = policy.forward_layers(layers, x)
+                if rngs is not None:
+                    for row, i in enumerate(active):
+                        actions[row] += rngs[i].normal(0.0, self.spec.action_noise, self.act_dim)
+                np.clip(actions, self._act_low, self._act_high, out=actions)
+            kernel.acted(active, actions)
             finished = []
             for row, i in enumerate(active):
                 o, r, terminated, truncated, _ = envs[i].step(actions[row])
                 returns[i] += r
                 steps[i] += 1
                 obs[i] = np.asarray(o).ravel()
-                if terminated or truncated or steps[i] >= self.spec.max_steps:
+                if trajectories is not None:
+                    trajectories[i][0].append(obs[i].copy())
+                    trajectories[i][1].append(actions[row].copy())
+                if terminated or truncated or steps[i] >= max_steps:
                     finished.append(row)
             if finished:
                 active = np.delete(active, finished)
-                layers = tuple(a[active] for a in all_layers)
-                collect = batch.collect[active]
-        return EpisodeResults(returns, steps, input_sum, input_sumsq, float(input_count))
+                if all_layers is not None:
+                    layers = tuple(a[active] for a in all_layers)
+                collect = collect_all[active]
+        recorded = None
+        if trajectories is not None:
+            recorded = [(np.array(o), np.array(a).reshape(len(a), self.act_dim)) for o, a in trajectories]
+        return EpisodeResults(returns, steps, input_sum, input_sumsq, input_count, recorded)
 
     def close(self) -> None:
         for env in self._envs:

@@ -1,0 +1,226 @@
+"""Extractors with one interface: samples from a buffer, a loss, training, MSE, numpy export.
+
+`fit` counts an epoch as one pass over every training sample in the buffer (DESIGN §5) and can be
+capped by `max_updates`; minibatch order comes from a numpy generator the caller seeds, so
+training is reproducible and resumable without torch's global RNG.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from evofeat.features.buffer import EpisodeBuffer
+from evofeat.features.models import AutoEncoder, AutoEncoderForwardModel, SequenceToSequence
+from evofeat.nets.feature_kernels import ExtractorWeights
+
+STD_FLOOR = 1e-2  # a sensor constant in random data (a foot never touching) must not blow up later
+EVAL_CHUNK = 4096
+
+
+@dataclass(frozen=True)
+class ExtractorSettings:
+    hidden: int = 50
+    window: int = 5
+    batch_size: int = 50
+    lr: float = 1e-3
+    sequence_steps: int = 50
+    device: str = "cpu"
+
+
+class Extractor:
+    """Base: subclasses define the model, `_samples(buffer)` and `_loss(*batch)`."""
+
+    kind = ""
+    model: nn.Module
+
+    def __init__(self, obs_dim: int, act_dim: int, settings: ExtractorSettings, seed: int) -> None:
+        self.obs_dim, self.act_dim, self.settings = obs_dim, act_dim, settings
+        self.device = torch.device(settings.device)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.model = self._build().to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=settings.lr)
+        self.obs_mean = np.zeros(obs_dim)
+        self.obs_std = np.ones(obs_dim)
+        self.version = 0
+        self._exported: ExtractorWeights | None = None
+
+    # -- what subclasses define ---------------------------------------------------------------
+
+    def _build(self) -> nn.Module:
+        raise NotImplementedError
+
+    def _samples(self, buffer: EpisodeBuffer) -> tuple[np.ndarray, ...]:
+        raise NotImplementedError
+
+    def _loss(self, *batch: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _export_arrays(self) -> dict[str, np.ndarray]:
+        return self.model.export()
+
+    def _minibatch(self) -> int:
+        return self.settings.batch_size
+
+    # -- shared ---------------------------------------------------------------------------------
+
+    @property
+    def feature_dim(self) -> int:
+        return self.settings.hidden
+
+    def set_standardization(self, observations: np.ndarray) -> None:
+        """Statistics of the initial random dataset; fixed for the rest of the run (DESIGN §4)."""
+        self.obs_mean = observations.mean(axis=0).astype(np.float64)
+        self.obs_std = np.maximum(observations.std(axis=0), STD_FLOOR).astype(np.float64)
+        self._exported = None
+
+    def _standardize(self, obs: np.ndarray) -> np.ndarray:
+        return ((obs - self.obs_mean) / self.obs_std).astype(np.float32)
+
+    def _tensors(self, buffer: EpisodeBuffer) -> list[torch.Tensor]:
+        return [torch.from_numpy(np.ascontiguousarray(a)).to(self.device) for a in self._samples(buffer)]
+
+    def fit(self, buffer: EpisodeBuffer, epochs: int, max_updates: int | None, rng: np.random.Generator) -> int:
+        """Train; returns the number of minibatch updates made."""
+        data = self._tensors(buffer)
+        n, size = data[0].shape[0], self._minibatch()
+        updates = 0
+        self.model.train()
+        for _ in range(epochs):
+            order = torch.from_numpy(rng.permutation(n)).to(self.device)
+            for start in range(0, n, size):
+                if max_updates is not None and updates >= max_updates:
+                    break
+                idx = order[start : start + size]
+                loss = self._loss(*(d[idx] for d in data))
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                self.optimizer.step()
+                updates += 1
+        if updates:
+            self.version += 1
+            self._exported = None
+        return updates
+
+    @torch.no_grad()
+    def mse(self, buffer: EpisodeBuffer) -> float:
+        """Mean loss over every sample of `buffer` (the offset of the paper's figure 3)."""
+        data = self._tensors(buffer)
+        n = data[0].shape[0]
+        total = 0.0
+        self.model.eval()
+        for start in range(0, n, EVAL_CHUNK):
+            part = [d[start : start + EVAL_CHUNK] for d in data]
+            total += float(self._loss(*part)) * part[0].shape[0]
+        return total / n
+
+    def export(self) -> ExtractorWeights:
+        """numpy weights for the workers (cached until the next training phase)."""
+        if self._exported is None:
+            arrays = {k: np.array(v) for k, v in self._export_arrays().items()}
+            arrays.update(obs_mean=self.obs_mean.copy(), obs_std=self.obs_std.copy())
+            self._exported = ExtractorWeights(self.kind, arrays, self.version)
+        return self._exported
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        state = {f"model.{k}": v.detach().cpu().numpy() for k, v in self.model.state_dict().items()}
+        params = list(self.model.parameters())
+        for i, p in enumerate(params):
+            for name, value in self.optimizer.state.get(p, {}).items():
+                state[f"adam.{i}.{name}"] = value.detach().cpu().numpy()
+        state.update(obs_mean=self.obs_mean, obs_std=self.obs_std, version=np.array(self.version))
+        return state
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        self.model.load_state_dict(
+            {k[len("model.") :]: torch.from_numpy(np.array(v)) for k, v in state.items() if k.startswith("model.")}
+        )
+        opt_state = self.optimizer.state_dict()
+        opt_state["state"] = {}
+        for key, value in state.items():
+            if key.startswith("adam."):
+                _, index, name = key.split(".", 2)
+                opt_state["state"].setdefault(int(index), {})[name] = torch.from_numpy(np.array(value))
+        self.optimizer.load_state_dict(opt_state)
+        self.obs_mean = np.array(state["obs_mean"], dtype=np.float64)
+        self.obs_std = np.array(state["obs_std"], dtype=np.float64)
+        self.version = int(state["version"])
+        self._exported = None
+
+
+class AEExtractor(Extractor):
+    kind = "AE"
+
+    def _build(self) -> nn.Module:
+        return AutoEncoder(self.obs_dim, self.settings.hidden)
+
+    def _samples(self, buffer: EpisodeBuffer) -> tuple[np.ndarray, ...]:
+        obs, _, _ = buffer.concatenated()
+        rows, _ = buffer.step_index()
+        return (self._standardize(obs[rows]),)
+
+    def _loss(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.model.loss(obs)
+
+
+class AEFMExtractor(Extractor):
+    """Policy input [z_t, h_t] (2H); the MSE is reconstruction plus prediction error."""
+
+    kind = "AE-FM"
+
+    @property
+    def feature_dim(self) -> int:
+        return 2 * self.settings.hidden
+
+    def _build(self) -> nn.Module:
+        return AutoEncoderForwardModel(self.obs_dim, self.act_dim, self.settings.hidden)
+
+    def _minibatch(self) -> int:
+        """Sequences per update, so that an update sees about `batch_size` transitions as with
+        the other extractors (50 steps of one sequence by default)."""
+        return max(1, self.settings.batch_size // self.settings.sequence_steps)
+
+    def _samples(self, buffer: EpisodeBuffer) -> tuple[np.ndarray, ...]:
+        obs, actions, next_obs, mask = buffer.sequences(self.settings.sequence_steps)
+        return self._standardize(obs), actions.astype(np.float32), self._standardize(next_obs), mask
+
+    def _loss(self, obs, actions, next_obs, mask) -> torch.Tensor:
+        recon, pred = self.model.losses(obs, actions, next_obs, mask)
+        return recon + pred
+
+
+class SequenceExtractor(Extractor):
+    """StS (shift 0) reconstructs the window; FStS (shift 1) outputs the last 4 and the next one."""
+
+    shift = 0
+
+    def _build(self) -> nn.Module:
+        return SequenceToSequence(self.obs_dim, self.settings.hidden)
+
+    def _samples(self, buffer: EpisodeBuffer) -> tuple[np.ndarray, ...]:
+        inputs, targets = buffer.windows(self.settings.window, self.shift)
+        return self._standardize(inputs), self._standardize(targets)
+
+    def _loss(self, windows, targets) -> torch.Tensor:
+        return self.model.loss(windows, targets)
+
+    def _export_arrays(self) -> dict[str, np.ndarray]:
+        return {**self.model.export(), "window": np.array(self.settings.window)}
+
+
+class StSExtractor(SequenceExtractor):
+    kind = "StS"
+
+
+class FStSExtractor(SequenceExtractor):
+    kind = "FStS"
+    shift = 1
+
+
+EXTRACTORS: dict[str, type[Extractor]] = {
+    cls.kind: cls for cls in (AEExtractor, AEFMExtractor, StSExtractor, FStSExtractor)
+}

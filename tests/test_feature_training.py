@@ -1,0 +1,89 @@
+"""Runs with feature extractors: the * schedule, determinism across workers, resume."""
+
+import numpy as np
+import pytest
+
+from evofeat.store import RunStore, load_npz
+from evofeat.train import Trainer
+
+FEATURES = {
+    "features__random_episodes": 30,
+    "features__pretrain_epochs": 3,
+    "features__continual_epochs": 3,
+    "features__replace_fraction": 0.05,
+    "features__hidden": 16,
+    "run__steps": 2000,
+}
+COMPARED = [
+    "generation", "steps", "steps_es", "steps_post", "steps_features", "best_post_fitness",
+    "gen_post_fitness", "gen_best_fitness", "center_norm", "feature_mse_policy", "feature_mse_buffer",
+]
+
+
+def run(tmp_path, name, config, generations=None):
+    store = RunStore.create(tmp_path / name, config.resolved())
+    trainer = Trainer(config, store)
+    versions = []
+    trainer.run(lambda row: versions.append(trainer.features.extractor.version))
+    return store, trainer, versions
+
+
+def compared(store):
+    return [{k: row[k] for k in COMPARED} for row in store.read_metrics()]
+
+
+def test_star_condition_keeps_learning_and_tracks_policy_data(tmp_path, tiny_config):
+    star_store, star, star_versions = run(tmp_path, "star", tiny_config(run__condition="StS*", **FEATURES))
+    base_store, base, base_versions = run(tmp_path, "base", tiny_config(run__condition="StS", **FEATURES))
+    assert len(star_versions) >= 3
+    # * : new weights every generation; without *: the pre-trained weights forever
+    assert star_versions == list(range(2, 2 + len(star_versions)))
+    assert set(base_versions) == {1}
+    star_rows, base_rows = star_store.read_metrics(), base_store.read_metrics()
+    assert all(r["feature_train_time"] > 0 for r in star_rows)
+    assert all(r["feature_train_time"] == 0 for r in base_rows)
+    assert all(r["steps_features"] > 0 for r in star_rows + base_rows)
+    # same seed and pre-training: generation 1 is identical; afterwards * fits the policy's data better
+    assert star_rows[0]["gen_best_fitness"] == base_rows[0]["gen_best_fitness"]
+    last = min(len(star_rows), len(base_rows)) - 1
+    assert star_rows[last]["feature_mse_policy"] < base_rows[last]["feature_mse_policy"]
+    agent = load_npz(star_store.best_path)
+    assert str(agent["extractor_kind"]) == "StS" and "extractor/enc_w" in agent
+
+
+@pytest.mark.parametrize("condition", ["AE-FM*", "FStS"])
+def test_same_metrics_with_one_and_two_workers(tmp_path, tiny_config, condition):
+    serial, _, _ = run(tmp_path, "serial", tiny_config(run__condition=condition, **FEATURES))
+    pooled, _, _ = run(
+        tmp_path,
+        "pooled",
+        tiny_config(run__condition=condition, parallel__backend="processes", parallel__workers=2, **FEATURES),
+    )
+    np.testing.assert_equal(compared(serial), compared(pooled))
+
+
+def test_resume_of_a_star_run_equals_the_uninterrupted_run(tmp_path, tiny_config):
+    config = tiny_config(run__condition="StS*", **FEATURES)
+    straight, _, _ = run(tmp_path, "straight", config)
+    generations = len(straight.read_metrics())
+
+    stopped = RunStore.create(tmp_path / "stopped", config.resolved())
+    first = Trainer(config, stopped)
+    calls = []
+
+    def stop_after_two(row):
+        calls.append(row)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        first.run(stop_after_two)
+    resumed = Trainer(config, RunStore.open(stopped.path))
+    assert resumed.es.generation == 2
+    resumed.run()
+    assert len(stopped.read_metrics()) == generations
+    np.testing.assert_equal(compared(stopped), compared(straight))
+    a, b = load_npz(straight.checkpoint_path), load_npz(stopped.checkpoint_path)
+    assert a.keys() == b.keys()
+    for key in a.keys() - {"trainer/wall_time"}:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)

@@ -1,0 +1,193 @@
+"""Feature extractors: numpy export against torch, learning on a known system, the buffer, and the
+AE-FM recurrent state."""
+
+import numpy as np
+import pytest
+import torch
+
+from evofeat.features import EXTRACTORS, EpisodeBuffer, ExtractorSettings
+from evofeat.nets.feature_kernels import make_kernel
+
+OBS, ACT = 6, 2
+
+
+def oscillator_episodes(n_episodes, length, seed):
+    """Three noisy coupled oscillators observed through position and velocity (6 numbers),
+    driven weakly by the random actions."""
+    rng = np.random.default_rng(seed)
+    episodes = []
+    for _ in range(n_episodes):
+        phase = rng.uniform(0, 2 * np.pi, 3)
+        freq = np.array([0.5, 0.8, 1.1])
+        actions = rng.uniform(-1, 1, (length, ACT))
+        obs = []
+        for t in range(length + 1):
+            drive = 0.0 if t == 0 else 0.05 * actions[t - 1].sum()
+            phase = phase + freq + 0.02 * np.roll(np.sin(phase), 1) + drive
+            obs.append(np.concatenate([np.sin(phase), np.cos(phase)]) + rng.normal(0, 0.01, 6))
+        episodes.append((np.array(obs), actions))
+    return episodes
+
+
+def filled_buffer(episodes):
+    buffer = EpisodeBuffer()
+    for obs, actions in episodes:
+        buffer.add(obs, actions)
+    return buffer
+
+
+def extractor(kind, seed=0, **settings):
+    ex = EXTRACTORS[kind](OBS, ACT, ExtractorSettings(hidden=16, **settings), seed=seed)
+    ex.set_standardization(np.random.default_rng(seed).normal(0.3, 2.0, (100, OBS)))
+    return ex
+
+
+@pytest.mark.parametrize("kind", ["AE", "AE-FM", "StS", "FStS"])
+def test_numpy_export_matches_torch_features(kind):
+    ex = extractor(kind)
+    with torch.no_grad():
+        for p in ex.model.parameters():
+            p.add_(torch.randn_like(p) * 0.3)
+    ex._exported = None
+    weights = ex.export()
+    kernel = make_kernel(weights, OBS)
+    rng = np.random.default_rng(1)
+    obs = rng.normal(0.3, 2.0, (4, 12, OBS))  # 4 episodes of 12 steps
+    actions = rng.uniform(-1, 1, (4, 12, ACT))
+    std = torch.from_numpy(((obs - ex.obs_mean) / ex.obs_std).astype(np.float32))
+    rows = np.arange(4)
+    kernel.start(obs[:, 0])
+    numpy_features = []
+    for t in range(12):
+        numpy_features.append(kernel.features(rows, obs[:, t]))
+        kernel.acted(rows, actions[:, t])
+    numpy_features = np.stack(numpy_features, axis=1)
+
+    with torch.no_grad():
+        if kind == "AE":
+            expected = ex.model.code(std).numpy()
+        elif kind == "AE-FM":
+            z = ex.model.ae.code(std)
+            out, _ = ex.model.lstm(torch.cat([z, torch.from_numpy(actions.astype(np.float32))], -1))
+            h_before = torch.cat([torch.zeros(4, 1, 16), out[:, :-1]], dim=1)  # state before a_t
+            expected = torch.cat([z, h_before], -1).numpy()
+        else:
+            padded = torch.cat([std[:, :1].expand(-1, 4, -1), std], dim=1)
+            expected = np.stack([ex.model.code(padded[:, t : t + 5]).numpy() for t in range(12)], axis=1)
+    assert numpy_features.shape == (4, 12, ex.feature_dim)
+    np.testing.assert_allclose(numpy_features, expected, atol=1e-5)
+
+
+def test_kernel_rows_do_not_depend_on_the_batch():
+    ex = extractor("StS")
+    kernel = make_kernel(ex.export(), OBS)
+    obs = np.random.default_rng(0).normal(size=(7, OBS))
+    kernel.start(obs)
+    together = kernel.features(np.arange(7), obs)
+    for k in range(7):
+        single = make_kernel(ex.export(), OBS)
+        single.start(obs[k : k + 1])
+        np.testing.assert_array_equal(single.features(np.arange(1), obs[k : k + 1])[0], together[k])
+
+
+@pytest.mark.parametrize("kind", ["AE", "AE-FM", "StS", "FStS"])
+def test_training_brings_mse_well_below_data_variance(kind):
+    torch.set_num_threads(1)
+    train = filled_buffer(oscillator_episodes(12, 60, seed=0))
+    test = filled_buffer(oscillator_episodes(4, 60, seed=1))
+    ex = extractor(kind, seed=3)
+    ex.set_standardization(train.all_observations())
+    before = ex.mse(test)
+    ex.fit(train, epochs=40, max_updates=None, rng=np.random.default_rng(0))
+    after = ex.mse(test)
+    # standardised data have unit variance per dimension
+    assert after < 0.1 < before, (before, after)
+
+
+def test_fsts_predicts_the_next_observation_better_than_repeating_the_last():
+    torch.set_num_threads(1)
+    train = filled_buffer(oscillator_episodes(12, 60, seed=0))
+    test = filled_buffer(oscillator_episodes(4, 60, seed=1))
+    ex = extractor("FStS", seed=3)
+    ex.set_standardization(train.all_observations())
+    ex.fit(train, epochs=40, max_updates=None, rng=np.random.default_rng(0))
+    inputs, targets = test.windows(5, shift=1)
+    x = torch.from_numpy(ex._standardize(inputs))
+    y = ex._standardize(targets)
+    with torch.no_grad():
+        predicted_next = ex.model(x).numpy()[:, -1]
+    model_error = np.mean((predicted_next - y[:, -1]) ** 2)
+    repeat_error = np.mean((ex._standardize(inputs)[:, -1] - y[:, -1]) ** 2)
+    assert model_error < 0.5 * repeat_error
+
+
+def test_max_updates_caps_training_and_version_changes_only_when_trained():
+    buffer = filled_buffer(oscillator_episodes(3, 40, seed=0))
+    ex = extractor("AE")
+    assert ex.fit(buffer, epochs=5, max_updates=7, rng=np.random.default_rng(0)) == 7
+    assert ex.version == 1
+    assert ex.fit(buffer, epochs=0, max_updates=None, rng=np.random.default_rng(0)) == 0
+    assert ex.version == 1
+    # an epoch is one pass over every sample: 120 transitions in minibatches of 50 -> 3 updates
+    assert ex.fit(buffer, epochs=2, max_updates=None, rng=np.random.default_rng(0)) == 6
+
+
+def test_buffer_capacity_oldest_first_and_windows_within_episodes():
+    buffer = EpisodeBuffer()
+    for i in range(10):
+        buffer.add(np.full((11, 2), float(i)), np.zeros((10, 1)))
+    buffer.freeze_capacity()
+    assert buffer.capacity == 100
+    # one generation renews 1% of the buffer: a 1-transition segment pushes out the oldest episode
+    buffer.add(np.full((2, 2), 99.0), np.zeros((1, 1)))
+    assert buffer.transitions <= 100
+    assert buffer.episodes[0][0][0, 0] == 1.0 and buffer.episodes[-1][0][0, 0] == 99.0
+    inputs, targets = buffer.windows(5, shift=1)
+    assert len(inputs) == buffer.transitions
+    for window in np.concatenate([inputs, targets], axis=1):
+        assert len(np.unique(window[:, 0])) == 1, "a window mixes two episodes"
+
+
+def test_buffer_windows_repeat_the_first_observation_at_episode_start():
+    buffer = EpisodeBuffer()
+    obs = np.arange(7, dtype=float)[:, None]
+    buffer.add(obs, np.zeros((6, 1)))
+    inputs, targets = buffer.windows(5, shift=1)
+    np.testing.assert_array_equal(inputs[0, :, 0], [0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(inputs[2, :, 0], [0, 0, 0, 1, 2])
+    np.testing.assert_array_equal(inputs[5, :, 0], [1, 2, 3, 4, 5])
+    np.testing.assert_array_equal(targets[5, :, 0], [2, 3, 4, 5, 6])
+    o, a, nxt, mask = buffer.sequences(4)
+    assert o.shape == (2, 4, 1) and mask.sum() == 6
+    np.testing.assert_array_equal(nxt[mask][:, 0], o[mask][:, 0] + 1)
+
+
+def test_buffer_state_round_trip():
+    buffer = filled_buffer(oscillator_episodes(3, 10, seed=0))
+    buffer.freeze_capacity()
+    other = EpisodeBuffer()
+    other.load_state_dict(buffer.state_dict())
+    assert other.capacity == buffer.capacity
+    for (o1, a1), (o2, a2) in zip(buffer.episodes, other.episodes):
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(a1, a2)
+
+
+def test_extractor_state_round_trip_continues_identically():
+    buffer = filled_buffer(oscillator_episodes(3, 30, seed=0))
+    a = extractor("StS", seed=1)
+    a.fit(buffer, 1, None, np.random.default_rng(0))
+    b = extractor("StS", seed=2)
+    b.load_state_dict(a.state_dict())
+    a.fit(buffer, 1, None, np.random.default_rng(5))
+    b.fit(buffer, 1, None, np.random.default_rng(5))
+    for k, v in a.export().arrays.items():
+        np.testing.assert_array_equal(v, b.export().arrays[k])
+
+
+def test_rollout_workers_do_not_import_torch():
+    import subprocess
+    import sys
+
+    code = "import sys, evofeat.rollout.backends, evofeat.agent; assert 'torch' not in sys.modules, 'torch imported'"
+    subprocess.run([sys.executable, "-c", code], check=True)

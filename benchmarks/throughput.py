@@ -51,21 +51,47 @@ def raw_throughput(env_id: str, steps: int, workers: int) -> tuple[float, float]
     return per_worker * workers / wall, per_worker * workers / episodes
 
 
-def training_throughput(env: str, steps: int, workers: int, backend: str) -> tuple[float, float, int]:
+def training_throughput(env: str, condition: str, steps: int, workers: int, backend: str) -> dict[str, float]:
+    """Steps/s of the generations alone (the initial dataset and pre-training are timed apart)."""
     from evofeat.config import load_config
+    from evofeat.rollout import make_backend
     from evofeat.store import RunStore
-    from evofeat.train import Trainer
+    from evofeat.train import Trainer, evaluator_spec
 
-    overrides = {("run", "env"): env, ("run", "steps"): steps, ("parallel", "workers"): workers,
-                 ("parallel", "backend"): backend}
+    overrides = {
+        ("run", "env"): env,
+        ("run", "condition"): condition,
+        ("run", "steps"): steps,
+        ("parallel", "workers"): workers,
+        ("parallel", "backend"): backend,
+        ("features", "random_episodes"): 1000,
+        ("features", "pretrain_epochs"): 1,
+    }
     config = load_config(None, overrides)
     with tempfile.TemporaryDirectory() as tmp:
         store = RunStore.create(os.path.join(tmp, "run"), config.resolved())
-        trainer = Trainer(config, store)
-        trainer.run()
+        pool = make_backend(backend, evaluator_spec(config.resolved()), workers)
+        try:
+            trainer = Trainer(config, store, backend=pool)
+            start = time.perf_counter()
+            if trainer.features is not None:
+                trainer.pretrain(pool)
+            pretrained = time.perf_counter()
+            steps_before = trainer.steps
+            trainer.run()
+            done = time.perf_counter()
+        finally:
+            pool.close()
         rows = store.read_metrics()
-    episodes = sum(2 * config.es.sample_size * config.eval.episodes + config.eval.post_episodes for _ in rows)
-    return trainer.steps / trainer.counters["wall_time"], trainer.steps / episodes, len(rows)
+    generation_time = (done - pretrained) / len(rows)
+    feature_time = float(np.nansum([r["feature_train_time"] for r in rows])) / len(rows)
+    return {
+        "steps_per_s": (trainer.steps - steps_before) / (done - pretrained),
+        "generations": len(rows),
+        "pretrain_s": pretrained - start,
+        "generation_s": generation_time,
+        "feature_train_s": feature_time,
+    }
 
 
 def main() -> None:
@@ -74,17 +100,23 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--backend", default="processes", choices=["serial", "processes"])
+    parser.add_argument("--conditions", default="EtE", help="comma-separated, e.g. EtE,StS,StS*")
     args = parser.parse_args()
 
     from evofeat.envs import resolve_env_id
 
     env_id = resolve_env_id(args.env)
     raw, raw_len = raw_throughput(env_id, args.steps, args.workers)
-    train, train_len, gens = training_throughput(args.env, args.steps, args.workers, args.backend)
-    print(f"env {env_id}, {args.steps:,} steps, {args.workers} workers, backend {args.backend}")
-    print(f"(a) raw random actions : {raw:10,.0f} steps/s   (mean episode {raw_len:6.1f} steps)")
-    print(f"(b) EtE training       : {train:10,.0f} steps/s   (mean episode {train_len:6.1f} steps, {gens} generations)")
-    print(f"ratio (b)/(a)          : {train / raw:10.3f}")
+    print(f"env {env_id}, {args.steps:,} steps per run, {args.workers} workers, backend {args.backend}")
+    print(f"(a) raw random actions: {raw:,.0f} steps/s (mean episode {raw_len:.1f} steps)")
+    print("(b) training, generations only (pre-training timed apart):")
+    print(f"  {'condition':<10} {'steps/s':>9} {'ratio':>6} {'gens':>5} {'s/gen':>7} {'feat s/gen':>10} {'pretrain s':>10}")
+    for condition in args.conditions.split(","):
+        r = training_throughput(args.env, condition, args.steps, args.workers, args.backend)
+        print(
+            f"  {condition:<10} {r['steps_per_s']:9,.0f} {r['steps_per_s'] / raw:6.3f} {r['generations']:5d} "
+            f"{r['generation_s']:7.3f} {r['feature_train_s']:10.3f} {r['pretrain_s']:10.1f}"
+        )
 
 
 if __name__ == "__main__":

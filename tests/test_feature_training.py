@@ -87,3 +87,20 @@ def test_resume_of_a_star_run_equals_the_uninterrupted_run(tmp_path, tiny_config
     assert a.keys() == b.keys()
     for key in a.keys() - {"trainer/wall_time"}:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_saved_agent_replays_with_the_features_it_was_evolved_with(tmp_path, tiny_config):
+    from evofeat.agent import Agent
+    from evofeat.rollout import SerialBackend
+    from evofeat.train import evaluator_spec
+
+    config = tiny_config(run__condition="AE-FM*", **FEATURES)
+    store, trainer, _ = run(tmp_path, "run", config)
+    agent = Agent.from_arrays(load_npz(store.best_path))
+    assert agent.extractor is not None and agent.extractor.kind == "AE-FM"
+    backend = SerialBackend(evaluator_spec(trainer.config))
+    try:
+        replay = backend.evaluate(agent.episodes(trainer.post_seeds()))
+    finally:
+        backend.close()
+    assert float(replay.returns.mean()) == store.read_metrics()[-1]["best_post_fitness"]

@@ -22,6 +22,7 @@ class Purpose(IntEnum):
     FEATURE_EPISODES = 7
     FEATURE_TRAINING = 8
     FEATURE_INIT = 9
+    FEATURE_MSE = 10
 
 
 def stream(run_seed: int, purpose: Purpose, generation: int = 0) -> np.random.Generator:

@@ -107,10 +107,14 @@ class Extractor:
         return updates
 
     @torch.no_grad()
-    def mse(self, buffer: EpisodeBuffer) -> float:
-        """Mean loss over every sample of `buffer` (the offset of the paper's figure 3)."""
+    def mse(self, buffer: EpisodeBuffer, max_samples: int | None = None, rng: np.random.Generator | None = None) -> float:
+        """Mean loss over the samples of `buffer` (the offset of the paper's figure 3), or over a
+        random subset of `max_samples` of them to bound the cost on a large buffer."""
         data = self._tensors(buffer)
         n = data[0].shape[0]
+        if max_samples is not None and n > max_samples:
+            keep = torch.from_numpy(np.sort(rng.choice(n, max_samples, replace=False))).to(self.device)
+            data, n = [d[keep] for d in data], max_samples
         total = 0.0
         self.model.eval()
         for start in range(0, n, EVAL_CHUNK):

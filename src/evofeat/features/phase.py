@@ -22,6 +22,7 @@ from evofeat.rollout.lockstep import EpisodeBatch
 from evofeat.seeding import Purpose, episode_seeds, stream
 
 Trajectory = tuple[np.ndarray, np.ndarray]
+MSE_BUFFER_SAMPLES = 2048  # feature_mse_buffer is estimated on this many samples of the buffer
 
 
 def uses_extractor(condition: str) -> bool:
@@ -126,7 +127,9 @@ class FeatureLearning:
             train_time = self._train(self.settings.continual_epochs, generation)
         return {
             "feature_mse_policy": mse_policy,
-            "feature_mse_buffer": self.extractor.mse(self.buffer),
+            "feature_mse_buffer": self.extractor.mse(
+                self.buffer, MSE_BUFFER_SAMPLES, stream(self.seed, Purpose.FEATURE_MSE, generation)
+            ),
             "feature_train_time": train_time,
         }
 

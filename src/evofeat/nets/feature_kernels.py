@@ -21,18 +21,22 @@ def rowwise_matmul(x: np.ndarray, w: np.ndarray) -> np.ndarray:
     return np.matmul(x[:, None, :], w)[:, 0, :]
 
 
-def sigmoid(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (1.0 + np.tanh(0.5 * x))
+def lstm_cell(gates: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """LSTM state update from pre-activation gates in torch's order (input, forget, cell, output)."""
+    hidden = c.shape[1]
+    sig = np.tanh(0.5 * gates)  # sigmoid(x) = (1 + tanh(x/2)) / 2, in place: few temporaries
+    sig += 1.0
+    sig *= 0.5
+    i, f, o = sig[:, :hidden], sig[:, hidden : 2 * hidden], sig[:, 3 * hidden :]
+    c = f * c + i * np.tanh(gates[:, 2 * hidden : 3 * hidden])
+    return o * np.tanh(c), c
 
 
 def lstm_step(
     x: np.ndarray, h: np.ndarray, c: np.ndarray, w: np.ndarray, b: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One LSTM step with torch's gate order (input, forget, cell, output); w = [W_ih; W_hh]^T."""
-    gates = rowwise_matmul(np.concatenate([x, h], axis=1), w) + b
-    i, f, g, o = np.split(gates, 4, axis=1)
-    c = sigmoid(f) * c + sigmoid(i) * np.tanh(g)
-    return sigmoid(o) * np.tanh(c), c
+    """One LSTM step; w = [W_ih; W_hh]^T, b = b_ih + b_hh."""
+    return lstm_cell(rowwise_matmul(np.concatenate([x, h], axis=1), w) + b, c)
 
 
 @dataclass(frozen=True)
@@ -120,35 +124,38 @@ class AEFMKernel(AEKernel):
 
 class SequenceKernel(_Standardized):
     """StS and FStS: the encoder LSTM's final state over the window o_{t-4..t}; at an episode's
-    start the window is filled with o_0."""
+    start the window is filled with o_0.
+
+    The encoder restarts from a zero state on every window, so each step runs `window` LSTM steps.
+    What can be shared is shared: an observation's input projection W_ih·o + b is computed once,
+    when it enters the window, and the first step of a window needs no recurrent product.
+    """
 
     def __init__(self, arrays: dict[str, np.ndarray]) -> None:
         super().__init__(arrays)
-        self.enc_w, self.enc_b = arrays["enc_w"], arrays["enc_b"]
+        w, self.enc_b = arrays["enc_w"], arrays["enc_b"]
+        n_in = self.obs_mean.size
+        self.w_ih, self.w_hh = np.ascontiguousarray(w[:n_in]), np.ascontiguousarray(w[n_in:])
         self.window = int(arrays["window"])
         self.feature_dim = self.enc_b.size // 4
-        self._windows = np.zeros((0, self.window, self.obs_mean.size))
+        self._projected = np.zeros((0, self.window, self.enc_b.size))
+
+    def _project(self, obs: np.ndarray) -> np.ndarray:
+        return rowwise_matmul(self.standardize(obs), self.w_ih) + self.enc_b
 
     def start(self, obs: np.ndarray) -> None:
-        self._windows = np.repeat(self.standardize(obs)[:, None, :], self.window, axis=1)
+        self._projected = np.repeat(self._project(obs)[:, None, :], self.window, axis=1)
 
     def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        windows = np.concatenate([self._windows[rows, 1:], self.standardize(obs)[:, None, :]], axis=1)
-        self._windows[rows] = windows
-        return encode_windows(windows, self.enc_w, self.enc_b)
+        projected = np.concatenate([self._projected[rows, 1:], self._project(obs)[:, None, :]], axis=1)
+        self._projected[rows] = projected
+        h, c = lstm_cell(projected[:, 0], np.zeros((len(rows), self.feature_dim)))
+        for t in range(1, self.window):
+            h, c = lstm_cell(projected[:, t] + rowwise_matmul(h, self.w_hh), c)
+        return h
 
     def acted(self, rows: np.ndarray, actions: np.ndarray) -> None:
         pass
-
-
-def encode_windows(windows: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Final hidden state of an LSTM (zero initial state) run over windows (K, T, n)."""
-    hidden = b.size // 4
-    h = np.zeros((windows.shape[0], hidden))
-    c = np.zeros_like(h)
-    for t in range(windows.shape[1]):
-        h, c = lstm_step(windows[:, t], h, c, w, b)
-    return h
 
 
 KERNELS = {"AE": AEKernel, "AE-FM": AEFMKernel, "StS": SequenceKernel, "FStS": SequenceKernel}

@@ -14,8 +14,10 @@ from typing import Protocol
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec, LockstepEvaluator
 
 # Episodes end at different times: several chunks per worker, handed out as workers become free,
-# keep the cores busy to the end of a generation while each chunk stays large enough to batch.
+# keep the cores busy to the end of a generation. An extractor's per-step numpy work is mostly
+# call overhead shared by the chunk's episodes, so with one, chunks stay larger (~10 episodes).
 CHUNKS_PER_WORKER = 8
+CHUNKS_PER_WORKER_WITH_EXTRACTOR = 2
 
 # One BLAS/OpenMP thread per worker: workers are already one per core.
 SINGLE_THREAD_ENV = {
@@ -67,6 +69,10 @@ def _run_chunk(batch: EpisodeBatch) -> EpisodeResults:
     return _worker_evaluator.run(batch)
 
 
+def chunks_per_worker(batch: EpisodeBatch) -> int:
+    return CHUNKS_PER_WORKER if batch.extractor is None else CHUNKS_PER_WORKER_WITH_EXTRACTOR
+
+
 class ProcessBackend:
     """Long-lived worker processes (spawned: pybullet clients must not be forked), one per core."""
 
@@ -89,7 +95,7 @@ class ProcessBackend:
         return self.evaluate_many([batch])[0]
 
     def evaluate_many(self, batches: list[EpisodeBatch]) -> list[EpisodeResults]:
-        split = [b.split(self.workers * CHUNKS_PER_WORKER) for b in batches]
+        split = [b.split(self.workers * chunks_per_worker(b)) for b in batches]
         results = iter(self._pool.imap(_run_chunk, [c for chunks in split for c in chunks], chunksize=1))
         return [EpisodeResults.concatenate([next(results) for _ in chunks]) for chunks in split]
 

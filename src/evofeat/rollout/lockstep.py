@@ -17,6 +17,9 @@ from evofeat.nets.normalizer import normalize
 from evofeat.seeding import Purpose
 
 
+MAX_ENVS = 32
+
+
 @dataclass(frozen=True)
 class EpisodeBatch:
     """K episodes to run: row k plays params[k] on an environment reset with seeds[k].
@@ -132,6 +135,13 @@ class LockstepEvaluator:
         return self._kernel
 
     def run(self, batch: EpisodeBatch) -> EpisodeResults:
+        """All episodes of `batch`, at most MAX_ENVS at a time (each environment costs a physics
+        client, ~50 ms to create and megabytes to keep)."""
+        if len(batch) > MAX_ENVS:
+            return EpisodeResults.concatenate([self._run(part) for part in batch.split(-(-len(batch) // MAX_ENVS))])
+        return self._run(batch)
+
+    def _run(self, batch: EpisodeBatch) -> EpisodeResults:
         k = len(batch)
         envs = self._environments(k)
         max_steps = batch.max_steps or self.spec.max_steps

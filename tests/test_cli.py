@@ -110,3 +110,23 @@ def test_presets_resolve_and_validate():
     paper = load_config("presets/paper/walker2d.toml")
     assert paper.run.steps == 50_000_000 and paper.eval.episodes == 1 and paper.eval.post_episodes == 3
     assert np.isclose(paper.es.sigma, 0.02)
+
+
+def test_track_figure_and_its_bad_input(tmp_path):
+    ok = evofeat("track", "--out", tmp_path / "track.png")
+    assert ok.returncode == 0, ok.stderr
+    assert (tmp_path / "track.png").stat().st_size > 10_000
+    assert_one_line_error(evofeat("track", "--out", tmp_path / "track.jpg"), "track.jpg", ".png")
+    assert_one_line_error(evofeat("track", "--seed", "-3"), "-3")
+
+
+def test_replay_writes_an_animation_and_refuses_bad_input(tmp_path):
+    ok = evofeat("train", "--env", "racecar", "--steps", 300, "--out", tmp_path, *TINY)
+    assert ok.returncode == 0, ok.stderr
+    run = tmp_path / "racecar-EtE-s1"
+    assert_one_line_error(evofeat("replay", run, "--out", tmp_path / "car.avi"), "car.avi", ".gif")
+    played = evofeat("replay", run, "--out", tmp_path / "car.gif", "--episodes", 2)
+    assert played.returncode == 0, played.stderr
+    assert played.stdout.count("episode ") == 2 and (tmp_path / "car.gif").stat().st_size > 0
+    (run / "best.npz").unlink()
+    assert_one_line_error(evofeat("replay", run), "no best agent yet")

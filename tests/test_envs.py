@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import evofeat  # noqa: F401  (registers the environments)
+from evofeat.envs.lean_walkers import DT
 
 NON_FOOT = [1, 2, 4, 5]  # fshin, fthigh, bshin, bthigh in the contact block of the observation
 
@@ -13,29 +14,28 @@ def rollout(env_id, seed, steps=1000):
     env = gymnasium.make(env_id).unwrapped
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
-    dt = env.scene.dt
     records = []
     for _ in range(steps):
-        x_before = env.robot.body_xyz[0]
+        x_before = env.mean_xy[0]
         obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
         records.append(
             dict(
                 obs=obs,
                 reward=reward,
                 terminated=terminated,
-                dx=env.robot.body_xyz[0] - x_before,
-                z=env.robot.robot_body.pose().xyz()[2],
-                pitch=env.robot.robot_body.pose().rpy()[1],
+                dx=env.mean_xy[0] - x_before,
+                z=env.torso_z,
+                pitch=env.torso_rpy[1],
                 # contacts of this step (the observation's contact block lags one step, as in the
                 # reference environment)
-                contacts=env.robot.feet_contact.copy(),
+                contacts=env.contacts,
                 info=info,
             )
         )
         if terminated:
             break
     env.close()
-    return records, dt
+    return records, DT
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -168,6 +168,55 @@ def eval_(
     )
 
 
+@app.command()
+def replay(
+    run_dir: Annotated[Path, typer.Argument(help="run directory whose best agent to play")],
+    episodes: Annotated[int, typer.Option(min=1, help="number of episodes")] = 1,
+    out: Annotated[Optional[Path], typer.Option(help="write the animation here (.gif or .mp4)")] = None,
+    seed: Annotated[int, typer.Option(help="seed of the episodes")] = 0,
+    every: Annotated[int, typer.Option(min=1, help="keep every N-th frame")] = 2,
+    fps: Annotated[int, typer.Option(min=1, help="frames per second of the animation")] = 25,
+    gui: Annotated[bool, typer.Option(help="open a live window (needs a display)")] = False,
+) -> None:
+    """Play a run's best agent, print each episode's return, and write an animation."""
+    from evofeat.replay import check_animation_path, play, write_animation
+
+    if out is not None:
+        check_animation_path(out)
+    store = RunStore.open(run_dir)
+    config = store.load_config()
+    agent = Agent.from_arrays(store.load_best())
+    mode = "human" if gui else ("rgb_array" if out is not None else None)
+    spec = EvaluatorSpec(
+        agent.env_id, agent.hidden, int(config.eval.max_steps), config.policy.action_noise,
+        tuple(sorted(config.env_kwargs.items())), render_mode=mode,
+    )
+    result = play(agent, spec, episode_seeds(seed, Purpose.EVAL_EPISODES, 0, episodes), every=every)
+    for i, (ret, n) in enumerate(zip(result.returns, result.steps)):
+        console.print(f"episode {i + 1:3d}: return {ret:10.2f}  steps {int(n)}", highlight=False)
+    if out is not None:
+        write_animation(result.frames, out, fps)
+        console.print(f"wrote {len(result.frames)} frames to {out}", highlight=False)
+
+
+@app.command()
+def track(
+    out: Annotated[Path, typer.Option(help="image file (.png, .pdf, .svg)")] = Path("track.png"),
+    seed: Annotated[Optional[int], typer.Option(help="track seed (default: the fixed track)")] = None,
+) -> None:
+    """Draw the racecar track from above: walls, centreline, the 110 sections and the start."""
+    from evofeat.envs.track import DEFAULT_TRACK_SEED, make_track
+    from evofeat.track_figure import draw_track
+
+    if out.suffix.lower() not in (".png", ".pdf", ".svg"):
+        fail(f"cannot write {str(out)!r}: use a .png, .pdf or .svg file")
+    if seed is not None and seed < 0:
+        fail(f"track seed must be a non-negative integer, got {seed}")
+    chosen = make_track(DEFAULT_TRACK_SEED if seed is None else seed)
+    draw_track(chosen, out)
+    console.print(f"wrote {out}: track {chosen.seed}, {chosen.length:.1f} m, tightest turn {chosen.min_radius:.1f} m", highlight=False)
+
+
 def main() -> None:
     """Entry point: usage errors are click's (exit 2); EvofeatError is one line on stderr, exit 2."""
     try:

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import gymnasium
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from evofeat.envs import resolve_env_id
 from evofeat.errors import EvofeatError
@@ -49,6 +49,12 @@ class RunSection(_Section):
         if value not in CONDITIONS:
             raise ValueError(f"unknown condition {value!r}: use one of {', '.join(CONDITIONS)}")
         return value
+
+
+class EnvSection(_Section):
+    """Options of the environment itself, passed to gymnasium.make."""
+
+    track_seed: int | None = Field(None, ge=0, description="racecar: generate another track (default: the fixed one)")
 
 
 class ESSection(_Section):
@@ -102,6 +108,7 @@ class FeaturesSection(_Section):
 
 class Config(_Section):
     run: RunSection = RunSection()
+    env: EnvSection = EnvSection()
     es: ESSection = ESSection()
     policy: PolicySection = PolicySection()
     eval: EvalSection = EvalSection()
@@ -111,6 +118,16 @@ class Config(_Section):
     @property
     def env_id(self) -> str:
         return resolve_env_id(self.run.env)
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        return self.env.model_dump(exclude_none=True)
+
+    @model_validator(mode="after")
+    def _env_options_fit(self) -> Config:
+        if self.env.track_seed is not None and self.env_id != "evofeat/Racecar-v0":
+            raise ValueError(f"env.track_seed applies to the racecar only, not to {self.run.env!r}")
+        return self
 
     def resolved(self) -> Config:
         """Fill what defaults to 'automatic' so config.toml says exactly what ran."""
@@ -132,8 +149,11 @@ def _format_validation_error(err: ValidationError) -> str:
         where = ".".join(str(p) for p in e["loc"])
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
-            msg = "unknown setting"
-        parts.append(f"{where}: {msg} (got {e['input']!r})" if "input" in e and e["type"] != "extra_forbidden" else f"{where}: {msg}")
+            parts.append(f"{where}: unknown setting")
+        elif not where:  # a rule about several settings: the message names them
+            parts.append(msg)
+        else:
+            parts.append(f"{where}: {msg} (got {e['input']!r})")
     return "invalid configuration: " + "; ".join(parts)
 
 

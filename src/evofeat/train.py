@@ -45,6 +45,7 @@ def evaluator_spec(config: Config) -> EvaluatorSpec:
         hidden=config.policy.hidden,
         max_steps=int(config.eval.max_steps),
         action_noise=config.policy.action_noise,
+        env_kwargs=tuple(sorted(config.env_kwargs.items())),
     )
 
 

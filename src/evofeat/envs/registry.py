@@ -11,7 +11,7 @@ import gymnasium
 class EnvInfo:
     short_name: str
     env_id: str
-    entry_point: str
+    entry_point: str | None  # None: an environment gymnasium registers itself
     max_episode_steps: int
 
 
@@ -21,22 +21,38 @@ ENVIRONMENTS: dict[str, EnvInfo] = {
         EnvInfo(
             "walker2d",
             "evofeat/Walker2DBullet-v0",
-            "evofeat.envs.bullet_walkers:Walker2DBulletES",
+            "evofeat.envs.lean_walkers:LeanWalker2D",
             1000,
         ),
         EnvInfo(
             "halfcheetah",
             "evofeat/HalfCheetahBullet-v0",
+            "evofeat.envs.lean_walkers:LeanHalfCheetah",
+            1000,
+        ),
+        # the pybullet_envs_gymnasium-based implementations the lean ones reproduce (2-3x slower)
+        EnvInfo(
+            "walker2d-ref",
+            "evofeat/Walker2DBulletRef-v0",
+            "evofeat.envs.bullet_walkers:Walker2DBulletES",
+            1000,
+        ),
+        EnvInfo(
+            "halfcheetah-ref",
+            "evofeat/HalfCheetahBulletRef-v0",
             "evofeat.envs.bullet_walkers:HalfCheetahBulletES",
             1000,
         ),
+        EnvInfo("racecar", "evofeat/Racecar-v0", "evofeat.envs.racecar:RacecarEnv", 10_000),
+        # gymnasium's own (Box2D): listed under a short name, never registered again by evofeat
+        EnvInfo("bipedal-hardcore", "BipedalWalkerHardcore-v3", None, 2000),
     )
 }
 
 
 def register_all() -> None:
     for info in ENVIRONMENTS.values():
-        if info.env_id not in gymnasium.registry:
+        if info.entry_point is not None and info.env_id not in gymnasium.registry:
             gymnasium.register(
                 id=info.env_id, entry_point=info.entry_point, max_episode_steps=info.max_episode_steps
             )

@@ -6,7 +6,9 @@ still running, so per-individual overhead shrinks as K grows.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -18,6 +20,7 @@ from evofeat.seeding import Purpose
 
 
 MAX_ENVS = 32
+StepHook = Callable[[int, gymnasium.Env], None]
 
 
 @dataclass(frozen=True)
@@ -85,12 +88,16 @@ class EpisodeResults:
 
 @dataclass(frozen=True)
 class EvaluatorSpec:
-    """Everything a worker needs to build its evaluator (small and picklable)."""
+    """Everything a worker needs to build its evaluator (small and picklable).
+
+    `env_kwargs` are passed to gymnasium.make (e.g. the racecar's track_seed)."""
 
     env_id: str
     hidden: int
     max_steps: int
     action_noise: float
+    env_kwargs: tuple[tuple[str, Any], ...] = ()
+    render_mode: str | None = None
 
 
 def env_dimensions(env: gymnasium.Env) -> tuple[int, int]:
@@ -103,9 +110,9 @@ def env_dimensions(env: gymnasium.Env) -> tuple[int, int]:
     return int(np.prod(obs_space.shape)), int(np.prod(act_space.shape))
 
 
-def make_env(env_id: str) -> gymnasium.Env:
+def make_env(env_id: str, **kwargs: Any) -> gymnasium.Env:
     """The bare environment: episode length is enforced by the evaluator, not by wrappers."""
-    return gymnasium.make(env_id, disable_env_checker=True).unwrapped
+    return gymnasium.make(env_id, disable_env_checker=True, **kwargs).unwrapped
 
 
 class LockstepEvaluator:
@@ -113,7 +120,7 @@ class LockstepEvaluator:
 
     def __init__(self, spec: EvaluatorSpec) -> None:
         self.spec = spec
-        self._envs: list[gymnasium.Env] = [make_env(spec.env_id)]
+        self._envs: list[gymnasium.Env] = [self._make_env()]
         self.obs_dim, self.act_dim = env_dimensions(self._envs[0])
         space = self._envs[0].action_space
         self._act_low = np.broadcast_to(space.low.ravel().astype(np.float64), (self.act_dim,))
@@ -121,9 +128,15 @@ class LockstepEvaluator:
         self._kernel_key: tuple[str, int] | None = None
         self._kernel = make_kernel(None, self.obs_dim)
 
+    def _make_env(self) -> gymnasium.Env:
+        kwargs = dict(self.spec.env_kwargs)
+        if self.spec.render_mode is not None:
+            kwargs["render_mode"] = self.spec.render_mode
+        return make_env(self.spec.env_id, **kwargs)
+
     def _environments(self, count: int) -> list[gymnasium.Env]:
         while len(self._envs) < count:
-            self._envs.append(make_env(self.spec.env_id))
+            self._envs.append(self._make_env())
         return self._envs[:count]
 
     def kernel(self, weights: ExtractorWeights | None):
@@ -134,14 +147,16 @@ class LockstepEvaluator:
             self._kernel_key = key
         return self._kernel
 
-    def run(self, batch: EpisodeBatch) -> EpisodeResults:
+    def run(self, batch: EpisodeBatch, on_step: StepHook | None = None) -> EpisodeResults:
         """All episodes of `batch`, at most MAX_ENVS at a time (each environment costs a physics
-        client, ~50 ms to create and megabytes to keep)."""
+        client, ~50 ms to create and megabytes to keep). `on_step(k, env)` is called after every
+        step of episode k (and once after its reset), e.g. to render frames."""
         if len(batch) > MAX_ENVS:
-            return EpisodeResults.concatenate([self._run(part) for part in batch.split(-(-len(batch) // MAX_ENVS))])
-        return self._run(batch)
+            parts = batch.split(-(-len(batch) // MAX_ENVS))
+            return EpisodeResults.concatenate([self._run(part, on_step) for part in parts])
+        return self._run(batch, on_step)
 
-    def _run(self, batch: EpisodeBatch) -> EpisodeResults:
+    def _run(self, batch: EpisodeBatch, on_step: StepHook | None) -> EpisodeResults:
         k = len(batch)
         envs = self._environments(k)
         max_steps = batch.max_steps or self.spec.max_steps
@@ -150,6 +165,8 @@ class LockstepEvaluator:
         obs = np.empty((k, self.obs_dim))
         for i, env in enumerate(envs):
             obs[i] = np.asarray(env.reset(seed=int(batch.seeds[i]))[0]).ravel()
+            if on_step is not None:
+                on_step(i, env)
         kernel.start(obs)
         rngs = None
         if batch.random_actions or self.spec.action_noise > 0:
@@ -189,6 +206,8 @@ class LockstepEvaluator:
                 returns[i] += r
                 steps[i] += 1
                 obs[i] = np.asarray(o).ravel()
+                if on_step is not None:
+                    on_step(i, envs[i])
                 if trajectories is not None:
                     trajectories[i][0].append(obs[i].copy())
                     trajectories[i][1].append(actions[row].copy())

@@ -1,0 +1,162 @@
+"""Cost of a step of the lean Bullet walkers against the reference ones (not a test: prints a table).
+
+One process, random actions, resets on termination or after 1000 steps. For each environment:
+microseconds per step with resets included, per step without them, per reset, the time spent in
+pybullet.stepSimulation (timed inside the steps by a wrapper, in a separate pass so that the
+headline numbers carry no wrapper overhead), and the speed-up of lean over reference. Every
+measurement is the best of --repeats interleaved runs, which filters out a busy machine.
+
+    python benchmarks/envs.py --steps 20000 --repeats 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+PAIRS = {"walker2d": "walker2d-ref", "halfcheetah": "halfcheetah-ref"}
+EPISODE_LIMIT = 1000
+
+
+@dataclass
+class Timing:
+    steps: int
+    resets: int
+    seconds_total: float
+    seconds_resets: float
+    seconds_physics: float | None = None
+
+    @property
+    def us_per_step(self) -> float:
+        return 1e6 * self.seconds_total / self.steps
+
+    @property
+    def us_per_step_no_reset(self) -> float:
+        return 1e6 * (self.seconds_total - self.seconds_resets) / self.steps
+
+    @property
+    def us_per_reset(self) -> float:
+        return 1e6 * self.seconds_resets / self.resets
+
+
+def run(env, actions: np.ndarray, seed: int) -> Timing:
+    """Random-action episodes on `env` (resets timed separately), the actions drawn in advance."""
+    clock = time.perf_counter
+    resets, length, in_resets = 0, 0, 0.0
+    start = clock()
+    env.reset(seed=seed)
+    in_resets += clock() - start
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        length += 1
+        if terminated or truncated or length >= EPISODE_LIMIT:
+            resets += 1
+            before = clock()
+            env.reset(seed=seed + resets)
+            in_resets += clock() - before
+            length = 0
+    return Timing(len(actions), resets + 1, clock() - start, in_resets)
+
+
+class PhysicsClock:
+    """Wraps pybullet.stepSimulation, which both implementations look up at call time, to add up its time."""
+
+    def __init__(self, pybullet) -> None:
+        self._pybullet = pybullet
+        self._original = pybullet.stepSimulation
+        self.seconds = 0.0
+
+    def __enter__(self) -> PhysicsClock:
+        original, clock = self._original, time.perf_counter
+
+        def timed(*args, **kwargs):
+            start = clock()
+            result = original(*args, **kwargs)
+            self.seconds += clock() - start
+            return result
+
+        self._pybullet.stepSimulation = timed
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._pybullet.stepSimulation = self._original
+
+
+def measure(env_id: str, steps: int, seed: int) -> Timing:
+    """Headline timing, then the physics time of the same episodes in a second, wrapped pass."""
+    from evofeat.envs import resolve_env_id
+    from evofeat.envs.quiet import c_output_silenced
+    from evofeat.rollout.lockstep import make_env
+
+    with c_output_silenced():  # pybullet prints its build time when imported
+        import pybullet
+
+    env = make_env(resolve_env_id(env_id))
+    actions = np.random.default_rng(seed).uniform(-1, 1, (steps,) + env.action_space.shape)
+    run(env, actions[: min(steps, 500)], seed)  # warm-up: first-touch allocations, caches
+    timing = run(env, actions, seed)
+    with PhysicsClock(pybullet) as physics:
+        run(env, actions, seed)
+    timing.seconds_physics = physics.seconds
+    env.close()
+    return timing
+
+
+def best(timings: list[Timing]) -> Timing:
+    """The fastest run; the physics time is the least of the wrapped passes (same episodes)."""
+    fastest = min(timings, key=lambda t: t.seconds_total)
+    fastest.seconds_physics = min(t.seconds_physics for t in timings)
+    return fastest
+
+
+def table(results: dict[str, Timing]) -> str:
+    header = (
+        f"{'env':16s} {'us/step':>8s} {'no reset':>9s} {'us/reset':>9s} {'episodes':>8s} "
+        f"{'physics':>8s} {'share':>6s} {'x physics':>9s} {'steps/s':>8s}"
+    )
+    lines = [header, "-" * len(header)]
+    for name, t in results.items():
+        physics = 1e6 * t.seconds_physics / t.steps
+        lines.append(
+            f"{name:16s} {t.us_per_step:8.1f} {t.us_per_step_no_reset:9.1f} {t.us_per_reset:9.1f} "
+            f"{t.resets:8d} {physics:8.1f} {physics / t.us_per_step_no_reset:6.0%} "
+            f"{t.us_per_step_no_reset / physics:9.2f} {1e6 / t.us_per_step:8.0f}"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    os.environ.update({k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
+    import evofeat  # noqa: F401  (registers the environments)
+
+    load = os.getloadavg()[0]  # other work on the machine inflates the Python-heavy reference most
+    names = [name for pair in PAIRS.items() for name in pair]
+    runs: dict[str, list[Timing]] = {name: [] for name in names}
+    for _ in range(args.repeats):
+        for name in names:
+            runs[name].append(measure(name, args.steps, args.seed))
+    results = {name: best(timings) for name, timings in runs.items()}
+    print(
+        f"{args.steps} random-action steps per run, best of {args.repeats}; times in microseconds; "
+        f"load average {load:.1f} before, {os.getloadavg()[0]:.1f} after (on {os.cpu_count()} cores)"
+    )
+    print(table(results))
+    for lean, ref in PAIRS.items():
+        print(
+            f"{lean}: lean {results[ref].us_per_step / results[lean].us_per_step:.2f}x the reference's steps/s "
+            f"(resets included), {results[ref].us_per_step_no_reset / results[lean].us_per_step_no_reset:.2f}x "
+            "without resets"
+        )
+
+
+if __name__ == "__main__":
+    main()

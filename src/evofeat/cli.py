@@ -63,6 +63,13 @@ def train_loop(trainer: Trainer, store: RunStore) -> None:
         f"budget {c.run.steps:,} steps  backend {c.parallel.backend} × {c.parallel.workers}",
         highlight=False,
     )
+    if not trainer.pretrained:
+        f = c.features
+        console.print(
+            f"{c.run.condition}: collecting {f.random_episodes:,} random-action episodes, then pre-training "
+            f"for {f.pretrain_epochs} epochs" + (f" (at most {f.max_updates:,} updates)" if f.max_updates else ""),
+            highlight=False,
+        )
     try:
         with TrainingProgress(console, c.run.steps, trainer.steps) as progress:
             trainer.run(progress)

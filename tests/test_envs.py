@@ -97,3 +97,15 @@ def test_an_episode_depends_on_its_seed_not_on_the_environment_history(env_id):
     for a, b in zip(first, again):
         np.testing.assert_array_equal(a, b)
     fresh.close()
+
+
+@pytest.mark.parametrize("env_id", ["evofeat/Walker2DBullet-v0", "evofeat/HalfCheetahBullet-v0"])
+def test_walkers_pass_gymnasiums_env_checker(env_id):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gymnasium.make(env_id, render_mode="rgb_array").unwrapped
+    check_env(env, skip_render_check=False)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8 and frame.std() > 0
+    env.close()

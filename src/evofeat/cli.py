@@ -183,7 +183,6 @@ def replay(
     seed: Annotated[int, typer.Option(help="seed of the episodes")] = 0,
     every: Annotated[int, typer.Option(min=1, help="keep every N-th frame")] = 2,
     fps: Annotated[int, typer.Option(min=1, help="frames per second of the animation")] = 25,
-    gui: Annotated[bool, typer.Option(help="open a live window (needs a display)")] = False,
 ) -> None:
     """Play a run's best agent, print each episode's return, and write an animation."""
     from evofeat.replay import check_animation_path, play, write_animation
@@ -193,7 +192,7 @@ def replay(
     store = RunStore.open(run_dir)
     config = store.load_config()
     agent = Agent.from_arrays(store.load_best())
-    mode = "human" if gui else ("rgb_array" if out is not None else None)
+    mode = "rgb_array" if out is not None else None
     spec = EvaluatorSpec(
         agent.env_id, agent.hidden, int(config.eval.max_steps), config.policy.action_noise,
         tuple(sorted(config.env_kwargs.items())), render_mode=mode,

@@ -1,10 +1,11 @@
 """Training throughput against the raw environment (not a test: prints numbers, asserts nothing).
 
 (a) random actions in the raw environment, W processes in parallel, resets included;
-(b) an EtE training run with W workers for the same number of steps.
-Both run in this invocation on the same cores, so their ratio is meaningful on a noisy machine.
+(b) a training run per condition with W workers of the chosen backend for the same number of steps;
+(c) with W = 1 and 2: the scaling efficiency, throughput(2) / (2 x throughput(1)).
+All run in this invocation on the same cores, so their ratios are meaningful on a noisy machine.
 
-    python benchmarks/throughput.py --env walker2d --steps 200000 --workers 2
+    python benchmarks/throughput.py --env walker2d --steps 200000 --workers 1,2 --backend ray --conditions EtE,StS
 """
 
 from __future__ import annotations
@@ -94,29 +95,45 @@ def training_throughput(env: str, condition: str, steps: int, workers: int, back
     }
 
 
+def scaling_efficiency(one: float, two: float) -> float:
+    """Throughput with 2 workers over twice that with 1: 1.0 is perfect scaling."""
+    return two / (2 * one)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="walker2d")
     parser.add_argument("--steps", type=int, default=200_000)
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    parser.add_argument("--backend", default="processes", choices=["serial", "processes"])
+    parser.add_argument("--workers", default="1,2", help="comma-separated worker counts; 1 and 2 give the scaling efficiency")
+    parser.add_argument("--backend", default="processes", choices=["serial", "processes", "ray"])
     parser.add_argument("--conditions", default="EtE", help="comma-separated, e.g. EtE,StS,StS*")
     args = parser.parse_args()
 
     from evofeat.envs import resolve_env_id
 
     env_id = resolve_env_id(args.env)
-    raw, raw_len = raw_throughput(env_id, args.steps, args.workers)
-    print(f"env {env_id}, {args.steps:,} steps per run, {args.workers} workers, backend {args.backend}")
-    print(f"(a) raw random actions: {raw:,.0f} steps/s (mean episode {raw_len:.1f} steps)")
-    print("(b) training, generations only (pre-training timed apart):")
-    print(f"  {'condition':<10} {'steps/s':>9} {'ratio':>6} {'gens':>5} {'s/gen':>7} {'feat s/gen':>10} {'pretrain s':>10}")
-    for condition in args.conditions.split(","):
-        r = training_throughput(args.env, condition, args.steps, args.workers, args.backend)
-        print(
-            f"  {condition:<10} {r['steps_per_s']:9,.0f} {r['steps_per_s'] / raw:6.3f} {r['generations']:5d} "
-            f"{r['generation_s']:7.3f} {r['feature_train_s']:10.3f} {r['pretrain_s']:10.1f}"
-        )
+    counts = [int(w) for w in args.workers.split(",")]
+    conditions = args.conditions.split(",")
+    print(f"env {env_id}, {args.steps:,} steps per run, workers {args.workers}, backend {args.backend}")
+    raw = {w: raw_throughput(env_id, args.steps, w) for w in counts}
+    for w, (steps_per_s, length) in raw.items():
+        print(f"(a) raw random actions, {w} processes: {steps_per_s:,.0f} steps/s (mean episode {length:.1f} steps)")
+    print("(b) training, generations only (pre-training timed apart); ratio: over raw with as many processes")
+    print(f"  {'condition':<10} {'workers':>7} {'steps/s':>9} {'ratio':>6} {'gens':>5} {'s/gen':>7} {'feat s/gen':>10} {'pretrain s':>10}")
+    trained: dict[tuple[str, int], float] = {}
+    for condition in conditions:
+        for w in counts:
+            r = training_throughput(args.env, condition, args.steps, w, args.backend)
+            trained[condition, w] = r["steps_per_s"]
+            print(
+                f"  {condition:<10} {w:7d} {r['steps_per_s']:9,.0f} {r['steps_per_s'] / raw[w][0]:6.3f} {r['generations']:5d} "
+                f"{r['generation_s']:7.3f} {r['feature_train_s']:10.3f} {r['pretrain_s']:10.1f}"
+            )
+    if {1, 2} <= set(counts):
+        print("(c) scaling efficiency, throughput(2) / (2 x throughput(1)):")
+        print(f"  raw environment: {scaling_efficiency(raw[1][0], raw[2][0]):.3f}")
+        for condition in conditions:
+            print(f"  {condition:<10} {scaling_efficiency(trained[condition, 1], trained[condition, 2]):.3f}")
 
 
 if __name__ == "__main__":

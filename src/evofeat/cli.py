@@ -1,4 +1,4 @@
-"""Command line: evofeat envs | train | resume | eval.
+"""Command line: evofeat envs | train | resume | eval | replay | track | experiment | status | report.
 
 Bad input ends with one line on stderr naming the value and what is allowed, exit status 2.
 """
@@ -20,12 +20,14 @@ from evofeat.agent import Agent
 from evofeat.config import Config, load_config
 from evofeat.envs import ENVIRONMENTS
 from evofeat.errors import EvofeatError
+from evofeat.experiment import ExperimentProgress, plan_experiment, read_runs, run_experiment, status_summary, status_table
+from evofeat.features.phase import PretrainedCache
 from evofeat.progress import TrainingProgress
 from evofeat.rollout import make_backend
 from evofeat.rollout.lockstep import EvaluatorSpec
 from evofeat.seeding import Purpose, episode_seeds
 from evofeat.store import RunStore, run_name
-from evofeat.train import Trainer
+from evofeat.train import Trainer, pretraining_key
 
 app = typer.Typer(
     help="Evolution strategies for robot control with self-supervised feature extractors "
@@ -38,7 +40,10 @@ console = Console(soft_wrap=True)
 err_console = Console(stderr=True)
 
 WorkersOpt = Annotated[Optional[int], typer.Option("--workers", "-w", help="worker processes (default: one per core)")]
-BackendOpt = Annotated[Optional[str], typer.Option("--backend", help="serial | processes")]
+BackendOpt = Annotated[Optional[str], typer.Option("--backend", help="serial | processes | ray")]
+RayAddressOpt = Annotated[
+    Optional[str], typer.Option("--ray-address", help="ray: cluster to join ('auto': the one this machine is in)")
+]
 
 
 def fail(message: str) -> None:
@@ -46,16 +51,12 @@ def fail(message: str) -> None:
     raise typer.Exit(2)
 
 
-def parallel_overrides(backend: str | None, workers: int | None) -> dict[tuple[str, str], Any]:
-    out: dict[tuple[str, str], Any] = {}
-    if backend is not None:
-        out[("parallel", "backend")] = backend
-    if workers is not None:
-        out[("parallel", "workers")] = workers
-    return out
+def parallel_overrides(backend: str | None, workers: int | None, ray_address: str | None = None) -> dict[tuple[str, str], Any]:
+    chosen = {"backend": backend, "workers": workers, "ray_address": ray_address}
+    return {("parallel", key): value for key, value in chosen.items() if value is not None}
 
 
-def train_loop(trainer: Trainer, store: RunStore) -> None:
+def train_loop(trainer: Trainer, store: RunStore, cache: PretrainedCache | None = None) -> None:
     """Run to the budget with a progress line; on Ctrl-C the last checkpoint stays and we say so."""
     c = trainer.config
     console.print(
@@ -63,7 +64,10 @@ def train_loop(trainer: Trainer, store: RunStore) -> None:
         f"budget {c.run.steps:,} steps  backend {c.parallel.backend} × {c.parallel.workers}",
         highlight=False,
     )
-    if not trainer.pretrained:
+    cached = cache.path(pretraining_key(c)[0]) if cache is not None else None
+    if not trainer.pretrained and cached is not None and cached.is_file():
+        console.print(f"{c.run.condition}: reusing the random-action dataset and pre-training in {cached.parent}", highlight=False)
+    elif not trainer.pretrained:
         f = c.features
         console.print(
             f"{c.run.condition}: collecting {f.random_episodes:,} random-action episodes, then pre-training "
@@ -114,13 +118,18 @@ def train(
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="section.key=value, applied last; repeatable")] = None,
     workers: WorkersOpt = None,
     backend: BackendOpt = None,
+    ray_address: RayAddressOpt = None,
+    pretrained: Annotated[
+        Optional[Path], typer.Option(help="folder of pre-trained extractors to reuse, or to fill (e.g. EXPERIMENT/pretrained)")
+    ] = None,
 ) -> None:
     """Train one run (env × condition × seed) into OUT/ENV-CONDITION-sSEED."""
     flags = {("run", k): v for k, v in dict(env=env, condition=condition, steps=steps, seed=seed, out=out).items() if v is not None}
-    flags.update(parallel_overrides(backend, workers))
+    flags.update(parallel_overrides(backend, workers, ray_address))
     config = load_config(preset, flags, set_ or []).resolved()
     store = RunStore.create(Path(config.run.out) / run_name(config), config)
-    train_loop(Trainer(config, store), store)
+    cache = PretrainedCache(pretrained) if pretrained is not None else None
+    train_loop(Trainer(config, store, pretrained=cache), store, cache)
 
 
 @app.command()
@@ -129,13 +138,14 @@ def resume(
     steps: Annotated[Optional[int], typer.Option(help="new step budget (default: the run's own)")] = None,
     workers: WorkersOpt = None,
     backend: BackendOpt = None,
+    ray_address: RayAddressOpt = None,
 ) -> None:
     """Continue a stopped run from its last checkpoint; the numbers are those of a run that never stopped."""
     store = RunStore.open(run_dir)
     if not store.has_checkpoint():
         fail(f"{run_dir} has no checkpoint yet: start it again with `evofeat train`")
     data = store.load_config().model_dump()
-    for (section, key), value in parallel_overrides(backend, workers).items():
+    for (section, key), value in parallel_overrides(backend, workers, ray_address).items():
         data[section][key] = value
     if steps is not None:
         data["run"]["steps"] = steps
@@ -221,6 +231,60 @@ def track(
     chosen = make_track(DEFAULT_TRACK_SEED if seed is None else seed)
     draw_track(chosen, out)
     console.print(f"wrote {out}: track {chosen.seed}, {chosen.length:.1f} m, tightest turn {chosen.min_radius:.1f} m", highlight=False)
+
+
+@app.command()
+def experiment(
+    file: Annotated[str, typer.Argument(help="experiment file or preset: a run config with an optional [experiment] grid")],
+    out: Annotated[Path, typer.Option(help="experiment folder: one run directory per env × condition × seed")],
+    conditions: Annotated[Optional[str], typer.Option(help="replace the grid's conditions, e.g. EtE,StS*")] = None,
+    seeds: Annotated[Optional[str], typer.Option(help="replace the grid's seeds, e.g. 1-5 or 1,3,7")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="section.key=value for every run; repeatable")] = None,
+    workers: WorkersOpt = None,
+    backend: BackendOpt = None,
+    ray_address: RayAddressOpt = None,
+) -> None:
+    """Run every env × condition × seed of the grid; started again, it skips finished runs and resumes the others."""
+    plan = plan_experiment(file, out, conditions, seeds, parallel_overrides(backend, workers, ray_address), set_ or [])
+    grid = plan.grid
+    console.print(
+        f"experiment {out}: {len(grid.envs)} env × {len(grid.conditions)} conditions × {len(grid.seeds)} seeds "
+        f"= {len(grid)} runs  ({', '.join(grid.conditions)}; seeds {', '.join(map(str, grid.seeds))})",
+        highlight=False,
+    )
+    try:
+        with ExperimentProgress(console, plan.states()) as progress:
+            runs = run_experiment(plan, progress)
+    except KeyboardInterrupt:
+        err_console.print(f"interrupted; run the same command again to continue (see `evofeat status {out}`)")
+        raise typer.Exit(130) from None
+    failed = [r for r in runs if r.status == "failed"]
+    console.print(f"{sum(r.finished for r in runs)} of {len(runs)} runs finished; `evofeat report {out}` makes the figures", highlight=False)
+    if failed:
+        err_console.print(f"{len(failed)} run(s) failed: {', '.join(r.path.name for r in failed)} (their error.txt says why)")
+        raise typer.Exit(1)
+
+
+@app.command()
+def status(folder: Annotated[Path, typer.Argument(help="experiment folder")]) -> None:
+    """Condition × seed table of an experiment: best fitness so far, steps done / budget, finished or not."""
+    runs = read_runs(folder)
+    console.print(status_table(runs))
+    console.print(status_summary(runs), highlight=False)
+
+
+@app.command()
+def report(
+    folder: Annotated[Path, typer.Argument(help="experiment folder")],
+    out: Annotated[Optional[Path], typer.Option(help="report folder (default: FOLDER/report)")] = None,
+    allow_mixed: Annotated[bool, typer.Option(help="accept runs of one environment with different budgets")] = False,
+) -> None:
+    """Figures (curves, mse), Mann–Whitney U tests and report.md / report.html of an experiment."""
+    from evofeat.analysis.report import write_report
+
+    written = write_report(folder, out or folder / "report", allow_mixed=allow_mixed)
+    for path in written:
+        console.print(f"wrote {path}", highlight=False)
 
 
 def main() -> None:

@@ -78,8 +78,11 @@ class EvalSection(_Section):
 
 
 class ParallelSection(_Section):
-    backend: Literal["serial", "processes"] = "processes"
+    backend: Literal["serial", "processes", "ray"] = "processes"
     workers: int | None = Field(None, ge=1, description="None: one per core")
+    ray_address: str | None = Field(
+        None, description="ray: the cluster to join ('auto': the one this machine is in); None: a local Ray"
+    )
 
 
 class FeaturesSection(_Section):
@@ -219,6 +222,7 @@ def load_config(
 ) -> Config:
     """Defaults < preset file < `overrides` (CLI flags) < `sets` (--set, applied last)."""
     data: dict[str, Any] = read_toml(resolve_preset_path(preset)) if preset is not None else {}
+    data.pop("experiment", None)  # the grid of `evofeat experiment` (evofeat.experiment): not a run setting
     changes = dict(overrides or {})
     for text in sets or []:
         section, name, value = parse_override(text)

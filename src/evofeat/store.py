@@ -123,6 +123,8 @@ class RunStore:
 
     def truncate_metrics(self, generation: int) -> None:
         """Drop rows past the checkpoint (written before a crash prevented the checkpoint)."""
+        if not self.metrics_path.exists():
+            return
         rows = [r for r in self.read_metrics() if r["generation"] <= generation]
         tmp = self.metrics_path.with_name("metrics.csv.tmp")
         with open(tmp, "w", newline="") as fh:

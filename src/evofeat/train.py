@@ -18,12 +18,12 @@ import numpy as np
 from evofeat.agent import Agent
 from evofeat.config import Config
 from evofeat.es import OpenAIES
-from evofeat.features.phase import FeatureLearning, uses_extractor
+from evofeat.features.phase import AFTER_PRETRAINING, FeatureLearning, Pretrained, PretrainedCache, uses_extractor
 from evofeat.nets import MLPPolicy, RunningNormalizer
 from evofeat.rollout import Backend, EpisodeBatch, EpisodeResults, make_backend
 from evofeat.rollout.lockstep import EvaluatorSpec, env_dimensions, make_env
 from evofeat.seeding import Purpose, episode_seeds, stream
-from evofeat.store import RunStore
+from evofeat.store import RunStore, run_name
 
 GenerationCallback = Callable[[dict[str, Any]], None]
 Norm = tuple[np.ndarray, np.ndarray] | tuple[None, None]
@@ -49,6 +49,22 @@ def evaluator_spec(config: Config) -> EvaluatorSpec:
     )
 
 
+def pretraining_key(config: Config) -> tuple[str, dict[str, Any]]:
+    """The cache entry of a run's pre-training: its name (ENV-EXTRACTOR-sSEED, the same for a
+    condition and its * twin) and every setting the random dataset and pre-training depend on."""
+    kind = config.run.condition.rstrip("*")
+    name = run_name(config.model_copy(update={"run": config.run.model_copy(update={"condition": kind})}))
+    settings = {
+        "env_id": config.env_id,
+        "env_kwargs": config.env_kwargs,
+        "max_steps": config.eval.max_steps,
+        "extractor": kind,
+        "seed": config.run.seed,
+        "features": config.features.model_dump(exclude=set(AFTER_PRETRAINING)),
+    }
+    return name, settings
+
+
 def env_dims(env_id: str) -> tuple[int, int]:
     env = make_env(env_id)
     try:
@@ -60,7 +76,9 @@ def env_dims(env_id: str) -> tuple[int, int]:
 class Trainer:
     """One run: one environment × one condition × one seed, resumable from its run directory."""
 
-    def __init__(self, config: Config, store: RunStore, backend: Backend | None = None) -> None:
+    def __init__(
+        self, config: Config, store: RunStore, backend: Backend | None = None, pretrained: PretrainedCache | None = None
+    ) -> None:
         self.config = config.resolved()
         self.store = store
         c = self.config
@@ -84,8 +102,11 @@ class Trainer:
         self.best_post_fitness = -np.inf
         self.pretrained = self.features is None
         self._backend = backend
+        self._cache = pretrained
         if store.has_checkpoint():
             self._load(store.load_checkpoint())
+        else:  # rows a crash left before the first checkpoint would be written again
+            store.truncate_metrics(0)
 
     # -- state -------------------------------------------------------------------------------
 
@@ -120,8 +141,9 @@ class Trainer:
     # -- the loop ----------------------------------------------------------------------------
 
     def run(self, on_generation: GenerationCallback | None = None) -> None:
+        parallel = self.config.parallel
         backend = self._backend or make_backend(
-            self.config.parallel.backend, evaluator_spec(self.config), int(self.config.parallel.workers)
+            parallel.backend, evaluator_spec(self.config), int(parallel.workers), parallel.ray_address
         )
         try:
             if not self.pretrained:
@@ -136,11 +158,21 @@ class Trainer:
                 backend.close()
 
     def pretrain(self, backend: Backend) -> None:
-        """Random-action dataset and pre-training of the extractor; checkpointed as generation 0."""
+        """Random-action dataset and pre-training of the extractor, or their result from the cache;
+        checkpointed as generation 0."""
         started = time.perf_counter()
-        data = backend.evaluate(self.features.random_batch())
-        self.counters["steps_features"] += int(data.steps.sum())
-        self.features.pretrain(data.trajectories)
+        key = pretraining_key(self.config)
+        cached = self._cache.load(*key) if self._cache is not None else None
+        if cached is not None:
+            self.features.load_state_dict(cached.state)
+            steps = cached.steps
+        else:
+            data = backend.evaluate(self.features.random_batch())
+            steps = int(data.steps.sum())
+            self.features.pretrain(data.trajectories)
+            if self._cache is not None:
+                self._cache.save(*key, Pretrained(self.features.state_dict(), steps))
+        self.counters["steps_features"] += steps
         self.pretrained = True
         self.counters["wall_time"] += time.perf_counter() - started
         self.store.save_checkpoint(self.state_dict())

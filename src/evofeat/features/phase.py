@@ -3,23 +3,31 @@ generation the extractor's MSE on fresh data of the centroid and, in `*` conditi
 `replace_fraction` of the buffer with that data followed by `continual_epochs` of training.
 
 The Trainer asks this object for episode batches and hands back their trajectories; it never
-branches on the condition itself.
+branches on the condition itself. What pre-training leaves can be kept in a PretrainedCache and
+shared by a condition and its `*` twin, which differ only after pre-training.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from evofeat.config import FeaturesSection
+from evofeat.errors import EvofeatError
 from evofeat.features.buffer import EpisodeBuffer
 from evofeat.features.extractors import EXTRACTORS, ExtractorSettings
 from evofeat.nets.feature_kernels import ExtractorWeights
 from evofeat.rollout.lockstep import EpisodeBatch
 from evofeat.seeding import Purpose, episode_seeds, stream
+from evofeat.store import flatten, load_npz, nest, save_npz_atomic
 
 Trajectory = tuple[np.ndarray, np.ndarray]
 MSE_BUFFER_SAMPLES = 2048  # feature_mse_buffer is estimated on this many samples of the buffer
@@ -52,6 +60,7 @@ class FeatureLearning:
             seed=int(np.random.SeedSequence([seed, int(Purpose.FEATURE_INIT)]).generate_state(1)[0]),
         )
         self.buffer = EpisodeBuffer()
+        self._frozen_buffer_mse: float | None = None
 
     @property
     def feature_dim(self) -> int:
@@ -127,11 +136,18 @@ class FeatureLearning:
             train_time = self._train(self.settings.continual_epochs, generation)
         return {
             "feature_mse_policy": mse_policy,
-            "feature_mse_buffer": self.extractor.mse(
-                self.buffer, MSE_BUFFER_SAMPLES, stream(self.seed, Purpose.FEATURE_MSE, generation)
-            ),
+            "feature_mse_buffer": self._buffer_mse(generation),
             "feature_train_time": train_time,
         }
+
+    def _buffer_mse(self, generation: int) -> float:
+        """Without *, buffer and extractor never change: one estimate (on the subset of generation 0,
+        so a resumed run recomputes the same number) serves every generation."""
+        if self.continual:
+            return self.extractor.mse(self.buffer, MSE_BUFFER_SAMPLES, stream(self.seed, Purpose.FEATURE_MSE, generation))
+        if self._frozen_buffer_mse is None:
+            self._frozen_buffer_mse = self.extractor.mse(self.buffer, MSE_BUFFER_SAMPLES, stream(self.seed, Purpose.FEATURE_MSE, 0))
+        return self._frozen_buffer_mse
 
     def _train(self, epochs: int, generation: int) -> float:
         started = time.perf_counter()
@@ -148,3 +164,80 @@ class FeatureLearning:
     def load_state_dict(self, state: dict[str, dict[str, np.ndarray]]) -> None:
         self.extractor.load_state_dict(state["extractor"])
         self.buffer.load_state_dict(state["buffer"])
+
+
+# -- the pre-training cache ----------------------------------------------------------------------
+
+AFTER_PRETRAINING = ("continual_epochs", "replace_fraction", "segment_steps")  # [features] keys pre-training never reads
+
+
+@dataclass(frozen=True)
+class Pretrained:
+    """What pre-training leaves: FeatureLearning.state_dict() and the steps of the random dataset,
+    which every run using it still counts against its own budget."""
+
+    state: dict[str, dict[str, np.ndarray]]
+    steps: int
+
+
+def fingerprint(settings: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
+
+
+class PretrainedCache:
+    """A folder of pre-trained extractors, NAME/pretrained.npz, one per (environment, extractor,
+    seed): the paper's 500 pre-training epochs are paid once for a condition and its * twin.
+
+    Each entry stores the settings it was computed from and their fingerprint; loading it under
+    other settings is refused, so a cache never silently stands in for a different pre-training.
+    """
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+
+    def path(self, name: str) -> Path:
+        return self.root / name / "pretrained.npz"
+
+    def load(self, name: str, settings: dict[str, Any]) -> Pretrained | None:
+        path = self.path(name)
+        if not path.is_file():
+            return None
+        arrays = load_npz(path)
+        stored = json.loads(str(arrays.pop("cache/settings")))
+        if str(arrays.pop("cache/fingerprint")) != fingerprint(settings):
+            raise EvofeatError(
+                f"{path.parent} was pre-trained with other settings ({'; '.join(differences(stored, settings))}): "
+                "remove it or use another pre-training folder"
+            )
+        steps = int(arrays.pop("cache/steps_features"))
+        return Pretrained(nest(arrays), steps)
+
+    def save(self, name: str, settings: dict[str, Any], pretrained: Pretrained) -> None:
+        path = self.path(name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_npz_atomic(
+            path,
+            {
+                **flatten(pretrained.state),
+                "cache/settings": np.array(json.dumps(settings, sort_keys=True)),
+                "cache/fingerprint": np.array(fingerprint(settings)),
+                "cache/steps_features": np.array(pretrained.steps),
+            },
+        )
+
+
+def differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """['features.pretrain_epochs: 5 there, 500 now', ...]: the keys of two nested settings
+    dictionaries whose values differ, for messages that say what to change."""
+    a, b = _flat(old), _flat(new)
+    return [f"{k}: {a.get(k)!r} there, {b.get(k)!r} now" for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)]
+
+
+def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out

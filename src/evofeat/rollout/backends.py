@@ -1,16 +1,25 @@
-"""Where episode batches run: in this process (serial) or in a pool of worker processes.
+"""Where episode batches run: in this process (serial) or on a pool of long-lived workers.
 
-A backend splits a batch into contiguous chunks; each worker steps a chunk in lockstep. Every episode
-depends only on (params, seed, normalisation), so results do not depend on the number of workers or
-on which worker ran which chunk.
+A pool backend splits a batch into contiguous chunks and hands them to workers as they become free;
+each worker steps a chunk in lockstep. Every episode depends only on (params, seed, normalisation),
+so results do not depend on the number of workers, on which worker ran which chunk, or on whether a
+chunk had to run twice because its first worker died.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import multiprocessing as mp
 import os
-from typing import Protocol
+import traceback
+from abc import ABC, abstractmethod
+from collections import deque
+from collections.abc import Hashable, Iterator
+from contextlib import contextmanager
+from multiprocessing.connection import Connection, wait
+from typing import Any, Protocol
 
+from evofeat.errors import EvofeatError
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec, LockstepEvaluator
 
 # Episodes end at different times: several chunks per worker, handed out as workers become free,
@@ -18,6 +27,10 @@ from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec
 # call overhead shared by the chunk's episodes, so with one, chunks stay larger (~10 episodes).
 CHUNKS_PER_WORKER = 8
 CHUNKS_PER_WORKER_WITH_EXTRACTOR = 2
+
+# Lost workers tolerated per pool call, per slot: a lost node takes its workers with it, but losing
+# every worker this many times in one generation means something is wrong beyond bad luck.
+LOSSES_PER_SLOT = 3
 
 # One BLAS/OpenMP thread per worker: workers are already one per core.
 SINGLE_THREAD_ENV = {
@@ -56,60 +69,210 @@ class SerialBackend:
         self._evaluator.close()
 
 
-_worker_evaluator: LockstepEvaluator | None = None
-
-
-def _init_worker(spec: EvaluatorSpec) -> None:
-    global _worker_evaluator
-    _worker_evaluator = LockstepEvaluator(spec)
-
-
-def _run_chunk(batch: EpisodeBatch) -> EpisodeResults:
-    assert _worker_evaluator is not None, "worker used before initialisation"
-    return _worker_evaluator.run(batch)
-
-
 def chunks_per_worker(batch: EpisodeBatch) -> int:
     return CHUNKS_PER_WORKER if batch.extractor is None else CHUNKS_PER_WORKER_WITH_EXTRACTOR
 
 
-class ProcessBackend:
-    """Long-lived worker processes (spawned: pybullet clients must not be forked), one per core."""
+class WorkerLost(Exception):
+    """A worker vanished (process killed, node lost) and took the chunk it was running with it."""
 
-    def __init__(self, spec: EvaluatorSpec, workers: int) -> None:
-        if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
-        self.workers = workers
-        saved = {name: os.environ.get(name) for name in SINGLE_THREAD_ENV}
-        os.environ.update(SINGLE_THREAD_ENV)
+
+class WorkerPool(ABC):
+    """Slots of long-lived workers, one chunk at a time each, fed from a queue as they become free.
+
+    A worker lost mid-chunk is replaced in its slot and its chunk goes back to the front of the queue;
+    until the replacement is up, the other slots take the work (a lost node may not come back).
+    Subclasses say how to start a worker, hand it a chunk and wait; each returns a token (hashable)
+    that `_wait` reports when the worker is ready or its chunk is done.
+    """
+
+    def __init__(self, size: int) -> None:
+        if size < 1:
+            raise ValueError(f"workers must be >= 1, got {size}")
+        self.size = size
+        self.lost = 0  # workers lost over the pool's life
+        self._idle: deque[int] = deque()
+        self._starting = {self._start(slot): slot for slot in range(size)}
+
+    @abstractmethod
+    def _start(self, slot: int) -> Hashable:
+        """Start a (new) worker in `slot`; the token is ready when the worker is."""
+
+    @abstractmethod
+    def _submit(self, slot: int, chunk: EpisodeBatch) -> Hashable:
+        """Hand `chunk` to the idle worker in `slot`."""
+
+    @abstractmethod
+    def _wait(self, tokens: list[Hashable]) -> Hashable:
+        """Block until one of `tokens` is ready and return it."""
+
+    @abstractmethod
+    def _outcome(self, token: Hashable) -> Any:
+        """What a ready token holds; raises WorkerLost when its worker died."""
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    def run(self, chunks: list[EpisodeBatch]) -> list[EpisodeResults]:
+        """Every chunk's results, in the order of `chunks`."""
+        results: list[Any] = [None] * len(chunks)
+        queue = deque(range(len(chunks)))
+        running: dict[Hashable, tuple[int, int]] = {}  # token -> (slot, chunk index)
+        losses = 0
+        while queue or running:
+            while queue and self._idle:
+                slot, index = self._idle.popleft(), queue.popleft()
+                running[self._submit(slot, chunks[index])] = (slot, index)
+            token = self._wait([*running, *self._starting])
+            slot, index = running.pop(token) if token in running else (self._starting.pop(token), None)
+            try:
+                outcome = self._outcome(token)
+            except WorkerLost as err:
+                losses += 1
+                self.lost += 1
+                if losses > LOSSES_PER_SLOT * self.size:
+                    raise RuntimeError(f"{losses} workers lost while evaluating one batch of chunks") from err
+                if index is not None:
+                    queue.appendleft(index)
+                self._starting[self._start(slot)] = slot
+                continue
+            if index is not None:
+                results[index] = outcome
+            self._idle.append(slot)
+        return results
+
+
+@contextmanager
+def single_threaded_env() -> Iterator[None]:
+    """SINGLE_THREAD_ENV in os.environ while worker processes are spawned (they inherit it)."""
+    saved = {name: os.environ.get(name) for name in SINGLE_THREAD_ENV}
+    os.environ.update(SINGLE_THREAD_ENV)
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def _serve(conn: Connection, spec: EvaluatorSpec) -> None:
+    """A worker process: say it is ready, then run chunks until the driver hangs up. Errors go back
+    as tracebacks (an exception may not pickle) and end the worker."""
+    try:
+        evaluator = LockstepEvaluator(spec)
+        conn.send(("ok", None))
+        while True:
+            conn.send(("ok", evaluator.run(conn.recv())))
+    except EOFError:
+        return
+    except Exception:
+        conn.send(("error", traceback.format_exc()))
+
+
+class ProcessPool(WorkerPool):
+    """Worker processes (spawned: pybullet clients must not be forked), each with a pipe.
+
+    Unlike multiprocessing.Pool, which hangs when a worker is killed mid-task, a dead worker shows
+    as end-of-file on its pipe: the pool restarts it and runs its chunk again. The token is the slot.
+    """
+
+    def __init__(self, spec: EvaluatorSpec, size: int) -> None:
+        self._spec = spec
+        self._context = mp.get_context("spawn")
+        self._processes: dict[int, mp.process.BaseProcess] = {}
+        self._conns: dict[int, Connection] = {}
+        super().__init__(size)
+
+    def pid(self, slot: int) -> int | None:
+        return self._processes[slot].pid
+
+    def _start(self, slot: int) -> int:
+        if slot in self._processes:
+            self._stop(slot)
+        parent, child = self._context.Pipe()
+        process = self._context.Process(target=_serve, args=(child, self._spec), daemon=True)
+        with single_threaded_env():
+            process.start()
+        child.close()
+        self._processes[slot], self._conns[slot] = process, parent
+        return slot
+
+    def _submit(self, slot: int, chunk: EpisodeBatch) -> int:
         try:
-            self._pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(spec,))
-        finally:
-            for name, value in saved.items():
-                if value is None:
-                    os.environ.pop(name, None)
-                else:
-                    os.environ[name] = value
+            self._conns[slot].send(chunk)
+        except OSError:
+            pass  # the worker is gone: its pipe is at end-of-file and _outcome says so
+        return slot
+
+    def _wait(self, tokens: list[Hashable]) -> int:
+        by_conn = {self._conns[slot]: slot for slot in tokens}
+        return by_conn[wait(list(by_conn))[0]]
+
+    def _outcome(self, token: Hashable) -> Any:
+        try:
+            status, payload = self._conns[token].recv()
+        except (EOFError, OSError) as err:
+            process = self._processes[token]
+            process.join(timeout=1)
+            raise WorkerLost(f"worker process {process.pid} died (exit code {process.exitcode})") from err
+        if status == "error":
+            raise RuntimeError(f"episode worker failed:\n{payload}")
+        return payload
+
+    def _stop(self, slot: int) -> None:
+        self._conns[slot].close()
+        process = self._processes[slot]
+        process.terminate()
+        process.join()
+
+    def close(self) -> None:
+        for slot in list(self._processes):
+            self._stop(slot)
+        self._processes.clear()
+        self._conns.clear()
+
+
+class PoolBackend:
+    """A backend over a WorkerPool: batches split into chunks, results put back in episode order."""
+
+    def __init__(self, pool: WorkerPool) -> None:
+        self.pool = pool
+        self.workers = pool.size
 
     def evaluate(self, batch: EpisodeBatch) -> EpisodeResults:
         return self.evaluate_many([batch])[0]
 
     def evaluate_many(self, batches: list[EpisodeBatch]) -> list[EpisodeResults]:
         split = [b.split(self.workers * chunks_per_worker(b)) for b in batches]
-        results = iter(self._pool.imap(_run_chunk, [c for chunks in split for c in chunks], chunksize=1))
+        results = iter(self.pool.run([c for chunks in split for c in chunks]))
         return [EpisodeResults.concatenate([next(results) for _ in chunks]) for chunks in split]
 
     def close(self) -> None:
-        self._pool.terminate()
-        self._pool.join()
+        self.pool.close()
 
 
-BACKENDS = ("serial", "processes")
+class ProcessBackend(PoolBackend):
+    """Long-lived worker processes on this machine, one per core."""
+
+    def __init__(self, spec: EvaluatorSpec, workers: int) -> None:
+        super().__init__(ProcessPool(spec, workers))
 
 
-def make_backend(name: str, spec: EvaluatorSpec, workers: int) -> Backend:
+BACKENDS = ("serial", "processes", "ray")
+
+
+def make_backend(name: str, spec: EvaluatorSpec, workers: int, ray_address: str | None = None) -> Backend:
+    """The backend `name`; `ray_address` (ray only): a cluster to join, None for a local Ray."""
     if name == "serial":
         return SerialBackend(spec)
     if name == "processes":
         return ProcessBackend(spec, workers)
+    if name == "ray":
+        if importlib.util.find_spec("ray") is None:
+            raise EvofeatError("the ray backend needs Ray: pip install 'evofeat[ray]'")
+        from evofeat.rollout.ray_backend import RayBackend
+
+        return RayBackend(spec, workers, ray_address)
     raise ValueError(f"unknown backend {name!r}: use one of {', '.join(BACKENDS)}")

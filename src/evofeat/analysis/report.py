@@ -1,0 +1,240 @@
+"""The report of an experiment folder (DESIGN §7): per environment the best-so-far curves, the MSE
+boxplots, final performance and Mann–Whitney U tests between conditions, in PNG figures, a
+Markdown page and a self-contained HTML page with the same content.
+
+Only finished runs enter figures and statistics (an unfinished run's "final" fitness is not
+final); the report lists the unfinished and failed ones.
+"""
+
+from __future__ import annotations
+
+import base64
+import itertools
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from evofeat.analysis.figures import Band, draw_curves, draw_mse
+from evofeat.analysis.statistics import Comparison, bootstrap_mean_band, compare, step_curve
+from evofeat.config import CONDITIONS
+from evofeat.errors import EvofeatError
+from evofeat.experiment import RunState, read_runs
+
+CONFIDENCE = 0.9  # the paper's band: 90% bootstrap confidence interval of the mean
+RESAMPLES = 1000
+ALPHA = 0.01  # the paper's significance level
+GRID_POINTS = 201
+STAGES = {"start": 0.0, "middle": 0.5, "end": 1.0}  # of the budget, as in figure 3
+
+
+def paper_tested(a: str, b: str) -> bool:
+    """The comparisons the paper reports: X vs X*, EtE vs each X*, and StS* vs the other * ones."""
+    pair = {a, b}
+    return (
+        len({c.rstrip("*") for c in pair}) == 1
+        or ("EtE" in pair and any(c.endswith("*") for c in pair))
+        or ("StS*" in pair and all(c.endswith("*") for c in pair))
+    )
+
+
+def mse_at(run: RunState, fraction: float) -> float:
+    """feature_mse_policy of the first generation at or past `fraction` of the budget (the first
+    generation for 0: the pre-trained extractor on the first centroid's data)."""
+    threshold = fraction * run.config.run.steps
+    for row in run.metrics:
+        if row["steps"] >= threshold:
+            return row["feature_mse_policy"]
+    return float("nan")
+
+
+@dataclass
+class EnvReport:
+    env: str
+    budgets: list[int]
+    runs: dict[str, list[RunState]]  # finished runs by condition, in the paper's order
+    grid: np.ndarray = field(init=False)
+    bands: dict[str, Band] = field(init=False)
+    finals: dict[str, np.ndarray] = field(init=False)
+    comparisons: list[tuple[str, str, Comparison]] = field(init=False)
+    mse: dict[str, list[np.ndarray]] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.grid = np.linspace(0, max(self.budgets), GRID_POINTS)
+        self.bands = {c: self._band(runs) for c, runs in self.runs.items()}
+        self.finals = {c: np.array([r.best for r in runs]) for c, runs in self.runs.items()}
+        self.comparisons = [
+            (a, b, compare(self.finals[a], self.finals[b])) for a, b in itertools.combinations(self.runs, 2)
+        ]
+        self.mse = {
+            c: [np.array([mse_at(r, f) for r in runs]) for f in STAGES.values()]
+            for c, runs in self.runs.items()
+            if any(np.isfinite(mse_at(r, 0.0)) for r in runs)
+        }
+
+    def _band(self, runs: list[RunState]) -> Band:
+        """Mean and band where every replication has reached the step (a mean over a changing set
+        of runs would jump where one of them stops)."""
+        curves = np.array([step_curve(*_curve(r), self.grid) for r in runs])
+        complete = np.isfinite(curves).all(axis=0)
+        band = np.full((3, self.grid.size), np.nan)
+        if complete.any():
+            band[:, complete] = bootstrap_mean_band(curves[:, complete], CONFIDENCE, RESAMPLES)
+        return band[0], band[1], band[2]
+
+
+def _curve(run: RunState) -> tuple[np.ndarray, np.ndarray]:
+    return np.array([r["steps"] for r in run.metrics]), np.array([r["best_post_fitness"] for r in run.metrics])
+
+
+@dataclass
+class Report:
+    folder: Path
+    envs: list[EnvReport]
+    unfinished: list[RunState]
+    failed: list[RunState]
+
+
+def analyse(folder: str | os.PathLike[str], allow_mixed: bool = False) -> Report:
+    """Every figure's data and every test of the experiment in `folder`."""
+    runs = read_runs(folder)
+    envs = list(dict.fromkeys(r.config.run.env for r in runs))
+    for env in envs:
+        budgets = sorted({r.config.run.steps for r in runs if r.config.run.env == env})
+        if len(budgets) > 1 and not allow_mixed:
+            raise EvofeatError(
+                f"{folder} mixes budgets for {env} ({', '.join(f'{b:,}' for b in budgets)} steps): "
+                "report them together with --allow-mixed, or report separate folders"
+            )
+    finished = [r for r in runs if r.finished]
+    if not finished:
+        raise EvofeatError(f"{folder} has no finished run yet ({len(runs)} runs; see `evofeat status {folder}`)")
+    reports = []
+    for env in envs:
+        of_env = [r for r in finished if r.config.run.env == env]
+        if of_env:
+            by_condition = {c: [r for r in of_env if r.config.run.condition == c] for c in CONDITIONS}
+            budgets = sorted({r.config.run.steps for r in of_env})
+            reports.append(EnvReport(env, budgets, {c: v for c, v in by_condition.items() if v}))
+    return Report(
+        Path(folder),
+        reports,
+        unfinished=[r for r in runs if r.status in ("unfinished", "not started")],
+        failed=[r for r in runs if r.status == "failed"],
+    )
+
+
+# -- the page -------------------------------------------------------------------------------------
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return [*lines, *("| " + " | ".join(row) + " |" for row in rows), ""]
+
+
+def _median(values: np.ndarray) -> str:
+    finite = values[np.isfinite(values)]
+    return f"{np.median(finite):.4g}" if finite.size else "–"
+
+
+def _comparison_row(a: str, b: str, s: Comparison) -> list[str]:
+    return [
+        a, b, f"{s.median_a:.2f}", f"{s.median_b:.2f}", f"{s.u:g}", f"{s.p:.3g}", f"{s.cliffs_delta:+.2f}",
+        str(s.n_a), str(s.n_b), "yes" if s.significant(ALPHA) else "no", "✓" if paper_tested(a, b) else "",
+    ]
+
+
+def _env_section(env: EnvReport, image: Callable[[str], str]) -> list[str]:
+    replications = ", ".join(f"{c} {len(runs)}" for c, runs in env.runs.items())
+    lines = [
+        f"## {env.env}",
+        "",
+        f"Budget: {' and '.join(f'{b:,}' for b in env.budgets)} environment steps per run. "
+        f"Replications: {replications}.",
+        "",
+        f"![best fitness so far, {env.env}]({image(curves_file(env.env))})",
+        "",
+        "### Final performance",
+        "",
+        *_table(
+            ["condition", "n", "median", "mean", "min", "max"],
+            [[c, str(v.size), *(f"{f(v):.2f}" for f in (np.median, np.mean, np.min, np.max))] for c, v in env.finals.items()],
+        ),
+    ]
+    if env.comparisons:
+        header = ["A", "B", "median A", "median B", "U", "p", "Cliff's δ", "n A", "n B", f"p < {ALPHA}", "in the paper"]
+        lines += ["### Mann–Whitney U tests on final performance", ""]
+        lines += _table(header, [_comparison_row(a, b, s) for a, b, s in env.comparisons])
+    if env.mse:
+        lines += ["### Feature extractor MSE", "", f"![extractor MSE, {env.env}]({image(mse_file(env.env))})", ""]
+        lines += _table(
+            ["condition", *(f"median at {stage}" for stage in STAGES)],
+            [[c, *(_median(v) for v in values)] for c, values in env.mse.items()],
+        )
+    return lines
+
+
+def markdown(report: Report, image: Callable[[str], str]) -> str:
+    """The report page; `image(name)` gives the reference of a figure (a file name, a data URI)."""
+    lines = [
+        f"# evofeat report: {report.folder}",
+        "",
+        f"Best post-evaluated fitness so far: mean over replications, band = {CONFIDENCE:.0%} percentile "
+        f"bootstrap confidence interval of the mean ({RESAMPLES} resamples). Final performance = best "
+        f"post-evaluated fitness at the end of the budget. Mann–Whitney U tests are two-sided; Cliff's δ = "
+        f"P(A > B) − P(A < B); significance at p < {ALPHA}. Only finished runs are included.",
+        "",
+    ]
+    left_out = report.unfinished + report.failed
+    if left_out:
+        lines += ["## Runs left out", ""]
+        lines += _table(
+            ["run", "state", "steps", "budget", "error"],
+            [[r.path.name, r.status, f"{r.steps:,}", f"{r.config.run.steps:,}", r.error or ""] for r in left_out],
+        )
+    for env in report.envs:
+        lines += _env_section(env, image)
+    return "\n".join(lines)
+
+
+def curves_file(env: str) -> str:
+    return f"curves-{env.replace('/', '_')}.png"
+
+
+def mse_file(env: str) -> str:
+    return f"mse-{env.replace('/', '_')}.png"
+
+
+def html(report: Report, out: Path) -> str:
+    """The same page as report.md with its figures embedded: one file to send or archive."""
+    from markdown_it import MarkdownIt
+
+    def embedded(name: str) -> str:
+        return "data:image/png;base64," + base64.b64encode((out / name).read_bytes()).decode()
+
+    body = MarkdownIt("commonmark").enable("table").render(markdown(report, embedded))
+    style = (
+        "body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:collapse}"
+        "td,th{border:1px solid #ccc;padding:2px 6px}img{max-width:100%}"
+    )
+    head = f"<meta charset='utf-8'><title>evofeat report</title><style>{style}</style>"
+    return f"<!DOCTYPE html>\n<html><head>{head}</head><body>\n{body}</body></html>\n"
+
+
+def write_report(folder: str | os.PathLike[str], out: str | os.PathLike[str], allow_mixed: bool = False) -> list[Path]:
+    """Figures, report.md and report.html of the experiment in `folder`, written to `out`."""
+    report = analyse(folder, allow_mixed)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for env in report.envs:
+        draw_curves(env.env, env.grid, env.bands, CONFIDENCE, out / curves_file(env.env))
+        written.append(out / curves_file(env.env))
+        if env.mse:
+            draw_mse(env.env, list(STAGES), env.mse, out / mse_file(env.env))
+            written.append(out / mse_file(env.env))
+    (out / "report.md").write_text(markdown(report, lambda name: name))
+    (out / "report.html").write_text(html(report, out))
+    return [*written, out / "report.md", out / "report.html"]

@@ -1,0 +1,394 @@
+"""Experiments (DESIGN §7): a base run config and a grid env × condition × seed, each run in its own
+directory under the experiment folder.
+
+Starting an experiment again continues it: finished runs are skipped, unfinished ones resume from
+their checkpoint (the Trainer does that), failed ones are tried again. A run that fails leaves its
+traceback in RUN/error.txt and the others go on. Pre-training is shared through
+EXPERIMENT/pretrained/ (features.phase.PretrainedCache).
+
+An experiment file is a run config (the sections of a preset) with an optional table, which
+`evofeat train` ignores:
+    [experiment]
+    conditions = ["EtE", "StS*"]     # default: [run] condition
+    seeds = "1-10"                   # or [1, 2, 3]; default: [run] seed
+    envs = ["walker2d"]              # default: [run] env
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rich import box
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn
+from rich.table import Table
+
+from evofeat.config import CONDITIONS, Config, build_config, load_config, read_toml, resolve_preset_path
+from evofeat.envs import resolve_env_id
+from evofeat.errors import EvofeatError
+from evofeat.features.phase import PretrainedCache, differences
+from evofeat.store import RunStore, run_name
+from evofeat.train import Trainer
+
+GRID_KEYS = ("conditions", "seeds", "envs")
+SET_BY_GRID = ("env", "condition", "seed", "out")  # [run] keys the grid and --out decide
+# settings a run directory may be continued with: [parallel] does not change results, and run.out
+# may name the same folder by another path
+IRRELEVANT = {"parallel": True, "run": {"out"}}
+ERROR_FILE = "error.txt"
+PRETRAINED_DIR = "pretrained"
+
+
+@dataclass(frozen=True)
+class Grid:
+    envs: tuple[str, ...]
+    conditions: tuple[str, ...]
+    seeds: tuple[int, ...]
+
+    def __len__(self) -> int:
+        return len(self.envs) * len(self.conditions) * len(self.seeds)
+
+
+# -- reading the grid ----------------------------------------------------------------------------
+
+
+def _items(value: str | int | list[Any]) -> list[str]:
+    """A TOML list, or a comma-separated string as given on the command line."""
+    return [str(v).strip() for v in (value if isinstance(value, list) else str(value).split(","))]
+
+
+def parse_seeds(value: str | int | list[Any]) -> tuple[int, ...]:
+    """'1-5', '1,3,7-9', 4 or [1, 2] -> sorted distinct non-negative seeds."""
+    seeds: set[int] = set()
+    for part in _items(value):
+        first, dash, last = part.partition("-")
+        try:
+            low = int(first)
+            high = int(last) if dash else low
+        except ValueError:
+            low, high = -1, -1
+        if low < 0 or high < low:
+            raise EvofeatError(
+                f"bad seeds {str(value)!r}: use non-negative integers and ranges, e.g. 1-10 or 1,3,5-7"
+            )
+        seeds.update(range(low, high + 1))
+    return tuple(sorted(seeds))
+
+
+def parse_conditions(value: str | list[Any]) -> tuple[str, ...]:
+    """'EtE,StS*' or a list -> the conditions in the order given, each checked."""
+    names = _items(value)
+    for name in names:
+        if name not in CONDITIONS:
+            raise EvofeatError(f"unknown condition {name!r} in the experiment: use {', '.join(CONDITIONS)}")
+    return tuple(dict.fromkeys(names))
+
+
+def parse_envs(value: str | list[Any]) -> tuple[str, ...]:
+    names = _items(value)
+    for name in names:
+        try:
+            resolve_env_id(name)
+        except ValueError as err:
+            raise EvofeatError(f"{err} (in the experiment's envs)") from None
+    return tuple(dict.fromkeys(names))
+
+
+def read_grid(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The [experiment] table of a preset or experiment file ({} if it has none)."""
+    file = resolve_preset_path(path)
+    grid = read_toml(file).get("experiment", {})
+    if not isinstance(grid, dict):
+        raise EvofeatError(f"{file}: experiment must be a table: [experiment] {', '.join(GRID_KEYS)}")
+    unknown = sorted(set(grid) - set(GRID_KEYS))
+    if unknown:
+        raise EvofeatError(f"{file}: unknown key {unknown[0]!r} in [experiment]: use {', '.join(GRID_KEYS)}")
+    return grid
+
+
+def load_experiment(
+    path: str | os.PathLike[str],
+    conditions: str | None = None,
+    seeds: str | None = None,
+    overrides: dict[tuple[str, str], Any] | None = None,
+    sets: list[str] | None = None,
+) -> tuple[Config, Grid]:
+    """The base config (file < `overrides` < `sets`) and the grid (file < --conditions / --seeds)."""
+    for text in sets or []:
+        key = text.partition("=")[0].strip()
+        if key in {f"run.{name}" for name in SET_BY_GRID}:
+            raise EvofeatError(
+                f"--set {key} does not apply to an experiment: use --conditions, --seeds, "
+                "[experiment] envs and --out"
+            )
+    base = load_config(path, overrides, sets)
+    grid = read_grid(path)
+    return base, Grid(
+        envs=parse_envs(grid.get("envs", [base.run.env])),
+        conditions=parse_conditions(conditions if conditions is not None else grid.get("conditions", [base.run.condition])),
+        seeds=parse_seeds(seeds if seeds is not None else grid.get("seeds", [base.run.seed])),
+    )
+
+
+def run_configs(base: Config, grid: Grid, out: Path) -> list[Config]:
+    """One resolved config per run of the grid, all validated before anything is written."""
+    configs = []
+    for env in grid.envs:
+        for condition in grid.conditions:
+            for seed in grid.seeds:
+                data = base.model_dump()
+                data["run"].update(env=env, condition=condition, seed=seed, out=str(out))
+                configs.append(build_config(data).resolved())
+    return configs
+
+
+# -- the state of run directories ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunState:
+    """What a run directory says about its run; read from config.toml, metrics.csv, error.txt."""
+
+    path: Path
+    config: Config
+    metrics: list[dict[str, float]]
+    error: str | None  # last line of the traceback of the last failed attempt
+
+    @property
+    def steps(self) -> int:
+        return int(self.metrics[-1]["steps"]) if self.metrics else 0
+
+    @property
+    def best(self) -> float:
+        return self.metrics[-1]["best_post_fitness"] if self.metrics else math.nan
+
+    @property
+    def finished(self) -> bool:
+        return self.steps >= self.config.run.steps
+
+    @property
+    def status(self) -> str:
+        if self.finished:
+            return "finished"
+        if self.error is not None:
+            return "failed"
+        return "unfinished" if self.metrics else "not started"
+
+
+def read_run(path: Path) -> RunState:
+    store = RunStore.open(path)
+    error_file = path / ERROR_FILE
+    error = None
+    if error_file.is_file():
+        lines = [line for line in error_file.read_text().splitlines() if line.strip()]
+        error = lines[-1] if lines else "unknown error"
+    return RunState(path, store.load_config(), store.read_metrics(), error)
+
+
+def read_runs(folder: str | os.PathLike[str]) -> list[RunState]:
+    """Every run directory directly under `folder`, by env, condition (paper order) and seed."""
+    root = Path(folder)
+    if not root.is_dir():
+        raise EvofeatError(f"{root} is not a folder")
+    runs = [read_run(p) for p in sorted(root.iterdir()) if (p / "config.toml").is_file()]
+    if not runs:
+        raise EvofeatError(f"{root} holds no run directories (folders with a config.toml)")
+    return sorted(runs, key=lambda r: (r.config.run.env, CONDITIONS.index(r.config.run.condition), r.config.run.seed))
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The runs of one invocation: their configs (with this invocation's [parallel]) and stores."""
+
+    out: Path
+    grid: Grid
+    configs: list[Config]
+    stores: list[RunStore]
+
+    def states(self) -> list[RunState]:
+        return [read_run(store.path) for store in self.stores]
+
+
+def plan_experiment(
+    path: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    conditions: str | None = None,
+    seeds: str | None = None,
+    overrides: dict[tuple[str, str], Any] | None = None,
+    sets: list[str] | None = None,
+) -> Plan:
+    """Validate every run's config, then create the run directories that do not exist yet (so
+    `status` lists every planned run) and check that existing ones were made with the same settings."""
+    out = Path(out)
+    base, grid = load_experiment(path, conditions, seeds, overrides, sets)
+    configs = run_configs(base, grid, out)
+    dirs = [out / run_name(config) for config in configs]
+    for config, run_dir in zip(configs, dirs):
+        if (run_dir / "config.toml").is_file():
+            made = RunStore.open(run_dir).load_config()
+            changed = differences(made.model_dump(exclude=IRRELEVANT), config.model_dump(exclude=IRRELEVANT))
+            if changed:
+                raise EvofeatError(
+                    f"{run_dir} was started with other settings ({'; '.join(changed)}): "
+                    "use another --out or the same settings"
+                )
+    stores = [
+        RunStore.open(d) if (d / "config.toml").is_file() else RunStore.create(d, c) for c, d in zip(configs, dirs)
+    ]
+    return Plan(out, grid, configs, stores)
+
+
+# -- running --------------------------------------------------------------------------------------
+
+
+def _duration(seconds: float) -> str:
+    if math.isinf(seconds):
+        return "?"
+    return time.strftime("%H:%M:%S", time.gmtime(seconds)) if seconds < 86400 else f"{seconds / 86400:.1f} days"
+
+
+class ExperimentProgress:
+    """The experiment's progress: runs done, steps done / total over the grid, time left.
+
+    On a terminal one line rewritten in place; in a log a plain line every few seconds. The time
+    left extrapolates the steps per second of this invocation to the steps still to do.
+    """
+
+    def __init__(self, console: Console, runs: list[RunState], log_every_s: float = 10.0) -> None:
+        self.console = console
+        self.log_every_s = log_every_s
+        self.total_runs = len(runs)
+        self.total_steps = sum(r.config.run.steps for r in runs)
+        self.done_runs = sum(r.finished for r in runs)
+        self.failed_runs = 0
+        self.steps_done = sum(min(r.steps, r.config.run.steps) for r in runs)
+        self._first_steps = self.steps_done
+        self._run: RunState | None = None
+        self._run_steps = 0  # the current run's steps, as counted in steps_done
+        self._start = time.perf_counter()
+        self._last_log = -math.inf
+        self._bar: Progress | None = None
+        if console.is_terminal:
+            self._bar = Progress(TextColumn("{task.description}"), BarColumn(), console=console)
+            self._task = self._bar.add_task(self._describe(""), total=self.total_steps)
+
+    def _describe(self, detail: str) -> str:
+        elapsed = time.perf_counter() - self._start
+        rate = (self.steps_done - self._first_steps) / elapsed if elapsed > 0 else 0.0
+        left = (self.total_steps - self.steps_done) / rate if rate > 0 else math.inf
+        failed = f" ({self.failed_runs} failed)" if self.failed_runs else ""
+        return (
+            f"runs {self.done_runs}/{self.total_runs}{failed}  steps {self.steps_done:,}/{self.total_steps:,}  "
+            f"left {_duration(left)}  {detail}"
+        )
+
+    def __enter__(self) -> ExperimentProgress:
+        if self._bar is not None:
+            self._bar.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+    def start(self, run: RunState) -> None:
+        self._run = run
+        self._run_steps = min(run.steps, run.config.run.steps)
+        self._show(f"{run.path.name} starting at {run.steps:,} steps", force=True)
+
+    def generation(self, row: dict[str, Any]) -> None:
+        steps = min(int(row["steps"]), self._run.config.run.steps)
+        self.steps_done += steps - self._run_steps
+        self._run_steps = steps
+        self._show(f"{self._run.path.name} gen {int(row['generation'])} best {row['best_post_fitness']:.2f}")
+
+    def end(self, error: str | None) -> None:
+        name = self._run.path.name
+        if error is None:
+            self.done_runs += 1
+        else:
+            self.failed_runs += 1
+            self.console.print(f"{name} failed: {error} (see {self._run.path / ERROR_FILE})", highlight=False)
+        self._show(f"{name} {'done' if error is None else 'failed'}", force=True)
+
+    def _show(self, detail: str, force: bool = False) -> None:
+        if self._bar is not None:
+            self._bar.update(self._task, completed=self.steps_done, description=self._describe(detail))
+            return
+        now = time.perf_counter()
+        if force or now - self._last_log >= self.log_every_s:
+            self._last_log = now
+            self.console.print(self._describe(detail), highlight=False)
+
+
+def run_experiment(plan: Plan, progress: ExperimentProgress) -> list[RunState]:
+    """Run every unfinished run to its budget, one after the other, each with all workers.
+
+    Returns the runs' final states. KeyboardInterrupt stops everything (checkpoints stay); any
+    other exception ends only its run, recorded in RUN/error.txt.
+    """
+    cache = PretrainedCache(plan.out / PRETRAINED_DIR)
+    for config, store in zip(plan.configs, plan.stores):
+        run = read_run(store.path)
+        if run.finished:
+            continue
+        error_file = store.path / ERROR_FILE
+        error_file.unlink(missing_ok=True)
+        progress.start(run)
+        error = None
+        try:
+            Trainer(config, store, pretrained=cache).run(progress.generation)
+        except Exception as err:  # noqa: BLE001 - a failed run must not stop the grid
+            error_file.write_text(traceback.format_exc())
+            error = f"{type(err).__name__}: {err}"
+        progress.end(error)
+    return plan.states()
+
+
+# -- status ---------------------------------------------------------------------------------------
+
+
+def _compact(steps: int) -> str:
+    for unit, size in (("M", 1_000_000), ("k", 1_000)):
+        if steps >= size:
+            return f"{steps / size:.3g}{unit}"
+    return str(steps)
+
+
+MARKS = {"finished": "✓", "failed": "failed", "unfinished": "…", "not started": "not started"}
+
+
+def _cell(run: RunState | None) -> str:
+    if run is None:
+        return ""
+    best = "" if math.isnan(run.best) else f"{run.best:.1f}\n"
+    return f"{best}{_compact(run.steps)}/{_compact(run.config.run.steps)} {MARKS[run.status]}"
+
+
+def status_table(runs: list[RunState]) -> Table:
+    """Condition × seed; each cell: best post-evaluated fitness so far, steps done / budget, and
+    ✓ (finished), … (unfinished), failed or not started."""
+    seeds = sorted({r.config.run.seed for r in runs})
+    grid: dict[tuple[str, str], dict[int, RunState]] = {}
+    for run in runs:
+        grid.setdefault((run.config.run.env, run.config.run.condition), {})[run.config.run.seed] = run
+    table = Table("env", "condition", *(f"seed {s}" for s in seeds), box=box.SIMPLE, show_lines=True)
+    for (env, condition), by_seed in grid.items():
+        table.add_row(env, condition, *(_cell(by_seed.get(s)) for s in seeds))
+    return table
+
+
+def status_summary(runs: list[RunState]) -> str:
+    counts = {status: sum(r.status == status for r in runs) for status in MARKS}
+    done = sum(min(r.steps, r.config.run.steps) for r in runs)
+    total = sum(r.config.run.steps for r in runs)
+    return (
+        f"{counts['finished']} of {len(runs)} runs finished, {counts['unfinished']} unfinished, "
+        f"{counts['failed']} failed, {counts['not started']} not started; {done:,} of {total:,} steps"
+    )

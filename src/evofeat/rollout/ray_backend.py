@@ -1,0 +1,155 @@
+"""Episode batches on Ray actors: the process pool's chunks and scheduling, on this machine or on a
+cluster (DESIGN §1).
+
+Ray is imported only when a RayBackend is made, so it stays an optional extra (`evofeat[ray]`).
+Actors import evofeat's numpy side only (rollout, nets), never torch.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from collections.abc import Hashable
+from dataclasses import replace
+from typing import Any
+
+from evofeat.nets.feature_kernels import ExtractorWeights
+from evofeat.rollout.backends import SINGLE_THREAD_ENV, PoolBackend, WorkerLost, WorkerPool
+from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec, LockstepEvaluator
+
+# Ray's servers listen on all interfaces unless the node address is loopback, which Ray picks only
+# with multi-machine clusters switched off; it reads the switch once, when it is imported.
+LOCAL_ONLY_ENV = ("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+
+
+def connect(address: str | None, cpus: int) -> bool:
+    """Join the Ray cluster at `address` ("auto": the one this machine belongs to), or, with None,
+    start a private Ray with `cpus` CPUs, without dashboard and reachable from this machine only
+    (when Ray was not imported before). True when this call connected, so the caller disconnects;
+    False when Ray was already initialised (by a test, a notebook, an experiment)."""
+    if address is None and "ray" not in sys.modules:
+        os.environ.setdefault(*LOCAL_ONLY_ENV)
+    import ray
+
+    if ray.is_initialized():
+        return False
+    quiet: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": False}
+    if address is None:
+        ray.init(address="local", num_cpus=cpus, include_dashboard=False, **quiet)
+    else:
+        ray.init(address=address, **quiet)
+    return True
+
+
+class EpisodeActor:
+    """What each Ray actor holds: one LockstepEvaluator for the whole run.
+
+    The extractor travels apart from the chunk, as an object-store reference shared by every chunk
+    of a version (Ray resolves it from the node's store); the evaluator rebuilds its kernel only
+    when the version changes."""
+
+    def __init__(self, spec: EvaluatorSpec) -> None:
+        self._evaluator = LockstepEvaluator(spec)
+
+    def ready(self) -> None:
+        """Answers once __init__ has finished: the pool's sign that the actor can take chunks."""
+
+    def run(self, chunk: EpisodeBatch, extractor: ExtractorWeights | None) -> EpisodeResults:
+        return self._evaluator.run(replace(chunk, extractor=extractor))
+
+
+def _version(weights: ExtractorWeights) -> tuple[str, int]:
+    return weights.kind, weights.version
+
+
+class ActorPool(WorkerPool):
+    """One actor per slot, 1 CPU and one BLAS thread each; tokens are Ray object references.
+
+    A dead actor (killed, or its node lost) is replaced by a new one, which Ray places wherever a
+    CPU is free; an actor whose __init__ failed is a bug and ends the run with its error."""
+
+    def __init__(self, spec: EvaluatorSpec, size: int) -> None:
+        import ray
+
+        self._spec = spec
+        self._actor_class = ray.remote(num_cpus=1, runtime_env={"env_vars": SINGLE_THREAD_ENV})(EpisodeActor)
+        self._actors: dict[int, Any] = {}
+        self._weights: dict[tuple[str, int], Any] = {}
+        super().__init__(size)
+
+    def actor(self, slot: int) -> Any:
+        return self._actors[slot]
+
+    def run(self, chunks: list[EpisodeBatch]) -> list[EpisodeResults]:
+        """As WorkerPool.run; each extractor version is put into the object store once, and kept
+        only while chunks use it."""
+        import ray
+
+        shared = {}
+        for chunk in chunks:
+            if chunk.extractor is not None and _version(chunk.extractor) not in shared:
+                key = _version(chunk.extractor)
+                shared[key] = self._weights[key] if key in self._weights else ray.put(chunk.extractor)
+        self._weights = shared
+        return super().run(chunks)
+
+    def _start(self, slot: int) -> Hashable:
+        import ray
+
+        if slot in self._actors:
+            ray.kill(self._actors[slot])
+        self._actors[slot] = self._actor_class.remote(self._spec)
+        return self._actors[slot].ready.remote()
+
+    def _submit(self, slot: int, chunk: EpisodeBatch) -> Hashable:
+        weights = None if chunk.extractor is None else self._weights[_version(chunk.extractor)]
+        return self._actors[slot].run.remote(replace(chunk, extractor=None), weights)
+
+    def _wait(self, tokens: list[Hashable]) -> Hashable:
+        import ray
+
+        return ray.wait(tokens, num_returns=1)[0][0]
+
+    def _outcome(self, token: Hashable) -> Any:
+        import ray
+        from ray.exceptions import ObjectLostError, RayActorError
+
+        try:
+            return ray.get(token)
+        except RayActorError as err:
+            if err.actor_init_failed:
+                raise
+            raise WorkerLost(str(err)) from err
+        except ObjectLostError as err:  # the result was on a node that is gone
+            raise WorkerLost(str(err)) from err
+
+    def close(self) -> None:
+        import ray
+
+        for actor in self._actors.values():
+            ray.kill(actor)
+        self._actors.clear()
+        self._weights.clear()
+
+
+class RayBackend(PoolBackend):
+    """Long-lived Ray actors, created once per run: a local Ray (address None) or a cluster."""
+
+    def __init__(self, spec: EvaluatorSpec, workers: int, address: str | None = None) -> None:
+        self._connected = connect(address, workers)
+        try:
+            super().__init__(ActorPool(spec, workers))
+        except BaseException:
+            self._disconnect()
+            raise
+
+    def close(self) -> None:
+        super().close()
+        self._disconnect()
+
+    def _disconnect(self) -> None:
+        if self._connected:
+            import ray
+
+            ray.shutdown()

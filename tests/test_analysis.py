@@ -1,0 +1,157 @@
+"""Statistics against formulas, scipy and hand-computed cases; the report on synthetic experiments
+with known outcomes."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from evofeat.analysis.report import analyse, mse_at, paper_tested, write_report
+from evofeat.analysis.statistics import bootstrap_mean_band, compare, step_curve
+from evofeat.config import load_config
+from evofeat.errors import EvofeatError
+from evofeat.experiment import read_run
+from evofeat.store import METRICS_COLUMNS, RunStore, run_name
+
+# -- statistics -----------------------------------------------------------------------------------
+
+
+def test_step_curve_holds_the_last_record_and_is_nan_outside_the_run():
+    grid = np.array([0, 10, 15, 20, 39, 40, 41])
+    curve = step_curve(np.array([10, 20, 40]), np.array([1.0, 3.0, 5.0]), grid)
+    np.testing.assert_array_equal(curve, [np.nan, 1, 1, 3, 3, 5, np.nan])
+    assert np.isnan(step_curve(np.array([]), np.array([]), grid)).all()
+
+
+def test_bootstrap_band_contains_the_mean_and_narrows_with_more_replications():
+    rng = np.random.default_rng(0)
+    small, large = rng.normal(size=(5, 3)), rng.normal(size=(80, 3))
+    for sample in (small, large):
+        mean, low, high = bootstrap_mean_band(sample)
+        np.testing.assert_allclose(mean, sample.mean(axis=0))
+        assert (low <= mean).all() and (mean <= high).all()
+    def width(sample):
+        _, low, high = bootstrap_mean_band(sample)
+        return high - low
+
+    assert (width(large) < width(small)).all()
+    # seeded: the same band twice; a constant sample has no spread at all
+    np.testing.assert_array_equal(bootstrap_mean_band(small, seed=3)[1], bootstrap_mean_band(small, seed=3)[1])
+    np.testing.assert_allclose(bootstrap_mean_band(np.full((4, 2), 7.0)), np.full((3, 2), 7.0))
+
+
+def test_bootstrap_band_has_its_width_and_coverage_for_a_normal_sample():
+    rng = np.random.default_rng(1)
+    n, trials = 40, 300
+    samples = rng.normal(loc=2.0, scale=3.0, size=(trials, n))
+    covered, widths = 0, []
+    for t, sample in enumerate(samples):
+        _, low, high = bootstrap_mean_band(sample, confidence=0.9, resamples=500, seed=t)
+        covered += bool(low[0] <= 2.0 <= high[0])
+        widths.append(high[0] - low[0])
+    # normal theory: the 90% interval of the mean is ±1.645 σ/√n wide
+    assert np.mean(widths) == pytest.approx(2 * 1.645 * 3.0 / math.sqrt(n), rel=0.1)
+    assert 0.84 <= covered / trials <= 0.95
+
+
+def test_mann_whitney_against_hand_computed_cases_and_scipy():
+    separated = compare([1, 2, 3], [4, 5, 6])
+    assert (separated.u, separated.p, separated.cliffs_delta) == (0.0, pytest.approx(2 / 20), -1.0)
+    # a = 1,3,5 beats b = 2,4,6 in 3 of 9 pairs; exact P(U <= 3) = 7/20 for n = 3, 3
+    interleaved = compare([1, 3, 5], [2, 4, 6])
+    assert interleaved.u == 3.0 and interleaved.p == pytest.approx(0.7)
+    assert interleaved.cliffs_delta == pytest.approx(-1 / 3)
+    assert (interleaved.median_a, interleaved.median_b, interleaved.n_a, interleaved.n_b) == (3, 4, 3, 3)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        a, b = rng.integers(0, 4, size=6).astype(float), rng.integers(0, 4, size=5).astype(float)  # with ties
+        ref = stats.mannwhitneyu(a, b, alternative="two-sided")
+        got = compare(a, b)
+        assert (got.u, got.p) == (pytest.approx(ref.statistic), pytest.approx(ref.pvalue))
+        wins = (a[:, None] > b[None, :]).mean() - (a[:, None] < b[None, :]).mean()
+        assert got.cliffs_delta == pytest.approx(wins)
+    assert compare([1, 1, 1], [1, 1, 1]).p == 1.0
+
+
+def test_the_pairs_the_paper_tests():
+    assert paper_tested("StS", "StS*") and paper_tested("EtE", "AE*") and paper_tested("StS*", "FStS*")
+    assert not paper_tested("EtE", "AE") and not paper_tested("AE", "StS") and not paper_tested("AE*", "FStS*")
+
+
+# -- the report on synthetic experiments ------------------------------------------------------------
+
+BUDGET = 1000
+
+
+def fake_run(folder, condition, seed, final, budget=BUDGET, generations=4, mse=0.5, reached=1.0):
+    """A run directory that got to `reached` of its budget, its best fitness so far climbing
+    linearly to `final`."""
+    config = load_config(None, {("run", "condition"): condition, ("run", "seed"): seed, ("run", "steps"): budget})
+    store = RunStore.create(folder / run_name(config), config)
+    extractor = condition != "EtE"
+    for g in range(1, generations + 1):
+        steps = round(reached * budget * g / generations)
+        row = {k: 0.0 for k in METRICS_COLUMNS}
+        row.update(generation=g, steps=steps, best_post_fitness=final * g / generations)
+        row.update({k: (mse * g if extractor else math.nan) for k in ("feature_mse_policy", "feature_mse_buffer")})
+        store.append_metrics(row)
+    return store
+
+
+def test_report_finds_a_clear_difference_significant_and_identical_ones_not(tmp_path):
+    for seed in range(1, 6):
+        fake_run(tmp_path, "EtE", seed, final=10.0 + seed)
+        fake_run(tmp_path, "StS*", seed, final=100.0 + seed)
+        fake_run(tmp_path, "StS", seed, final=10.0 + seed)
+    (env,) = analyse(tmp_path).envs
+    tests = {(a, b): s for a, b, s in env.comparisons}
+    assert set(tests) == {("EtE", "StS"), ("EtE", "StS*"), ("StS", "StS*")}
+    assert tests[("EtE", "StS*")].significant(0.01) and tests[("EtE", "StS*")].cliffs_delta == -1.0
+    assert tests[("EtE", "StS")].p == 1.0 and not tests[("EtE", "StS")].significant(0.01)
+    np.testing.assert_array_equal(env.finals["StS*"], [101, 102, 103, 104, 105])
+    # curves: the mean of the linear climbs at the end of the budget; MSE at start/middle/end
+    mean, low, high = env.bands["StS*"]
+    assert mean[-1] == pytest.approx(103.0) and low[-1] < 103.0 < high[-1]
+    assert np.isnan(mean[0])  # no run has a record at 0 steps
+    np.testing.assert_allclose([np.median(v) for v in env.mse["StS"]], [0.5, 1.0, 2.0])
+    assert "EtE" not in env.mse
+
+    written = write_report(tmp_path, tmp_path / "report")
+    names = {p.name for p in written}
+    assert names == {"curves-walker2d.png", "mse-walker2d.png", "report.md", "report.html"}
+    assert all(p.stat().st_size > 1000 for p in written)
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "| EtE | StS* | 13.00 | 103.00 | 0 | 0.00794 | -1.00 | 5 | 5 | yes | ✓ |" in md
+    assert "(curves-walker2d.png)" in md and "Replications: EtE 5, StS 5, StS* 5" in md
+    page = (tmp_path / "report" / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 2 and "<table>" in page
+
+
+def test_report_lists_unfinished_runs_and_keeps_them_out_of_the_statistics(tmp_path):
+    for seed in (1, 2):
+        fake_run(tmp_path, "EtE", seed, final=5.0)
+    fake_run(tmp_path, "EtE", 3, final=50.0, reached=0.5)
+    report = analyse(tmp_path)
+    assert [r.path.name for r in report.unfinished] == ["walker2d-EtE-s3"]
+    assert report.envs[0].finals["EtE"].tolist() == [5.0, 5.0]
+    write_report(tmp_path, tmp_path / "report")
+    assert "walker2d-EtE-s3 | unfinished | 500 | 1,000" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_report_refuses_mixed_budgets_unless_allowed_and_empty_folders(tmp_path):
+    fake_run(tmp_path, "EtE", 1, final=1.0, budget=1000)
+    fake_run(tmp_path, "EtE", 2, final=2.0, budget=2000)
+    with pytest.raises(EvofeatError, match="1,000, 2,000"):
+        analyse(tmp_path)
+    assert analyse(tmp_path, allow_mixed=True).envs[0].budgets == [1000, 2000]
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(EvofeatError, match="no run directories"):
+        analyse(tmp_path / "empty")
+
+
+def test_mse_stages_read_the_first_generation_at_or_past_each_fraction(tmp_path):
+    run = read_run(fake_run(tmp_path, "AE", 1, final=1.0, generations=4, mse=1.0).path)
+    # generations end at 250, 500, 750, 1000 steps with MSE 1, 2, 3, 4
+    assert [mse_at(run, f) for f in (0.0, 0.5, 0.6, 1.0)] == [1.0, 2.0, 3.0, 4.0]
+    assert math.isnan(mse_at(run, 1.5))

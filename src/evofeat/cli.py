@@ -6,6 +6,7 @@ Bad input ends with one line on stderr naming the value and what is allowed, exi
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
@@ -24,10 +25,9 @@ from evofeat.experiment import ExperimentProgress, plan_experiment, read_runs, r
 from evofeat.features.phase import PretrainedCache
 from evofeat.progress import TrainingProgress
 from evofeat.rollout import make_backend
-from evofeat.rollout.lockstep import EvaluatorSpec
 from evofeat.seeding import Purpose, episode_seeds
 from evofeat.store import RunStore, run_name
-from evofeat.train import Trainer, pretraining_key
+from evofeat.train import Trainer, evaluator_spec, pretraining_key
 
 app = typer.Typer(
     help="Evolution strategies for robot control with self-supervised feature extractors "
@@ -157,6 +157,11 @@ def resume(
     train_loop(trainer, store)
 
 
+def print_episodes(returns: np.ndarray, steps: np.ndarray) -> None:
+    for i, (ret, n) in enumerate(zip(returns, steps)):
+        console.print(f"episode {i + 1:3d}: return {ret:10.2f}  steps {int(n)}", highlight=False)
+
+
 @app.command("eval")
 def eval_(
     run_dir: Annotated[Path, typer.Argument(help="run directory whose best.npz to evaluate")],
@@ -169,15 +174,16 @@ def eval_(
     store = RunStore.open(run_dir)
     config: Config = store.load_config()
     agent = Agent.from_arrays(store.load_best())
-    spec = EvaluatorSpec(agent.env_id, agent.hidden, int(config.eval.max_steps), config.policy.action_noise)
     chosen = backend or config.parallel.backend
-    runner = make_backend(chosen, spec, min(workers or int(config.parallel.workers), episodes))
+    runner = make_backend(
+        chosen, evaluator_spec(config), min(workers or int(config.parallel.workers), episodes),
+        config.parallel.ray_address,
+    )
     try:
         results = runner.evaluate(agent.episodes(episode_seeds(seed, Purpose.EVAL_EPISODES, 0, episodes)))
     finally:
         runner.close()
-    for i, (ret, n) in enumerate(zip(results.returns, results.steps)):
-        console.print(f"episode {i + 1:3d}: return {ret:10.2f}  steps {int(n)}", highlight=False)
+    print_episodes(results.returns, results.steps)
     console.print(
         f"{agent.env_id} {agent.condition} (generation {agent.generation}): mean return "
         f"{results.returns.mean():.2f} ± {results.returns.std():.2f} over {episodes} episodes",
@@ -202,14 +208,9 @@ def replay(
     store = RunStore.open(run_dir)
     config = store.load_config()
     agent = Agent.from_arrays(store.load_best())
-    mode = "rgb_array" if out is not None else None
-    spec = EvaluatorSpec(
-        agent.env_id, agent.hidden, int(config.eval.max_steps), config.policy.action_noise,
-        tuple(sorted(config.env_kwargs.items())), render_mode=mode,
-    )
+    spec = replace(evaluator_spec(config), render_mode="rgb_array" if out is not None else None)
     result = play(agent, spec, episode_seeds(seed, Purpose.EVAL_EPISODES, 0, episodes), every=every)
-    for i, (ret, n) in enumerate(zip(result.returns, result.steps)):
-        console.print(f"episode {i + 1:3d}: return {ret:10.2f}  steps {int(n)}", highlight=False)
+    print_episodes(result.returns, result.steps)
     if out is not None:
         write_animation(result.frames, out, fps)
         console.print(f"wrote {len(result.frames)} frames to {out}", highlight=False)

@@ -72,15 +72,18 @@ def assert_same_episode(lean, ref):
 
 
 def compare(env_ids, runs):
-    """Both implementations, each env reused over all (seed, policy) runs, as the evaluator does."""
-    lean, ref = (gymnasium.make(env_id) for env_id in env_ids)
+    """The lean env reused over all (seed, policy) runs, as the evaluator does, against a new
+    reference env for each: the reference's reset keeps contact caches of the episode before
+    (tests/test_episode_history.py), so only its first episode is the episode of a seed."""
+    lean = gymnasium.make(env_ids[0])
     ends = []
     for seed, make_policy in runs:
+        ref = gymnasium.make(env_ids[1])
         a, b = episode(lean, seed, make_policy()), episode(ref, seed, make_policy())
+        ref.close()
         assert_same_episode(a, b)
         ends.append(a[3])
     lean.close()
-    ref.close()
     return ends
 
 

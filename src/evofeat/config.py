@@ -36,6 +36,7 @@ class RunSection(_Section):
     seed: int = Field(1, ge=0)
     steps: int = Field(50_000_000, gt=0, description="budget of environment steps, all purposes")
     out: str = "runs"
+    trace: bool = Field(False, description="write each generation's episode seeds and returns to RUN/trace/")
 
     @field_validator("env")
     @classmethod

@@ -146,6 +146,16 @@ class RunStore:
     def save_best(self, agent: dict[str, np.ndarray]) -> None:
         save_npz_atomic(self.best_path, agent)
 
+    def trace_path(self, generation: int) -> Path:
+        return self.path / "trace" / f"gen-{generation:06d}.npz"
+
+    def save_trace(self, generation: int, arrays: dict[str, np.ndarray]) -> None:
+        """Per-episode seeds and results of one generation ([run] trace): when two runs that should
+        agree do not, the first differing episode says where to look."""
+        path = self.trace_path(generation)
+        path.parent.mkdir(exist_ok=True)
+        save_npz_atomic(path, arrays)
+
     def load_best(self) -> dict[str, np.ndarray]:
         if not self.best_path.is_file():
             raise EvofeatError(f"{self.path} has no best agent yet (best.npz is written after the first generation)")

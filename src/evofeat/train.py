@@ -232,6 +232,10 @@ class Trainer:
             **feature_metrics,
             "wall_time": self.counters["wall_time"],
         }
+        if self.config.run.trace:
+            self.store.save_trace(
+                t, _trace(self._es_seeds(t), sampled.results, "es") | _trace(self.post_seeds(), post, "post")
+            )
         self.store.append_metrics(row)
         self.store.save_checkpoint(self.state_dict())
         return row, upcoming
@@ -274,8 +278,7 @@ class Trainer:
         same seeds. A share `normalize_fraction` of the episodes collects input statistics."""
         c = self.config
         episodes = c.eval.episodes
-        pair_seeds = episode_seeds(c.run.seed, Purpose.ES_EPISODES, t, c.es.sample_size * episodes)
-        seeds = np.repeat(pair_seeds.reshape(c.es.sample_size, 1, episodes), 2, axis=1).ravel()
+        seeds = self._es_seeds(t)
         collect = np.zeros(seeds.size, dtype=bool)
         if c.policy.normalize:
             collect = stream(c.run.seed, Purpose.NORMALIZATION, t).random(seeds.size) < c.policy.normalize_fraction
@@ -287,6 +290,13 @@ class Trainer:
             collect,
             extractor=self.features.weights() if self.features else None,
         )
+
+    def _es_seeds(self, t: int) -> np.ndarray:
+        """The seeds of generation t's samples, individual by individual."""
+        c = self.config
+        episodes = c.eval.episodes
+        pair_seeds = episode_seeds(c.run.seed, Purpose.ES_EPISODES, t, c.es.sample_size * episodes)
+        return np.repeat(pair_seeds.reshape(c.es.sample_size, 1, episodes), 2, axis=1).ravel()
 
     def _agent(self, params: np.ndarray, norm: Norm, fitness: float, generation: int) -> Agent:
         return Agent(
@@ -300,3 +310,7 @@ class Trainer:
             generation=generation,
             extractor=self.features.weights() if self.features else None,
         )
+
+
+def _trace(seeds: np.ndarray, results: EpisodeResults, purpose: str) -> dict[str, np.ndarray]:
+    return {f"{purpose}_seeds": seeds, f"{purpose}_returns": results.returns, f"{purpose}_steps": results.steps}

@@ -111,6 +111,13 @@ def connect() -> int:
     """A DIRECT pybullet client with the reference's physics settings (its prints silenced)."""
     with c_output_silenced():
         client = pb.connect(pb.DIRECT)
+    empty_world(client)
+    return client
+
+
+def empty_world(client: int) -> None:
+    """Delete everything in the client's world, broadphase and contact caches included, and apply
+    the reference's physics settings: afterwards the client is as good as a new one."""
     pb.resetSimulation(physicsClientId=client)
     pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=client)
     pb.setGravity(0, 0, -GRAVITY, physicsClientId=client)
@@ -121,7 +128,6 @@ def connect() -> int:
         numSubSteps=FRAME_SKIP,
         physicsClientId=client,
     )
-    return client
 
 
 def load_floor(client: int) -> int:
@@ -177,7 +183,15 @@ def index_robot(client: int, robot: int, model: RobotModel) -> RobotIndex:
 
 
 class LeanWalkerBase(gymnasium.Env):
-    """One world per instance, built once; reset restores the state saved right after loading.
+    """One pybullet client per instance; each episode starts in a freshly built world.
+
+    pybullet's restoreState puts back poses and speeds but keeps the contact manifolds (with their
+    warm-start impulses) and the broadphase's pairs and cursors of the episode before, so an
+    episode run after another one differs in the last bits, then in its return, from the same
+    episode on a new environment (the reference has this flaw). Which episodes an environment ran
+    before depends on how a generation was split among workers, so a reset after any step rebuilds
+    the world instead (about 2.5 ms, some 10 physics steps): an episode depends on its seed and
+    actions alone. `evofeat_fresh_reset` tells the evaluator that reset guarantees this.
 
     Subclasses set MODEL and define `_outcome` (reward, termination and info of a step). After a
     reset or step, `torso_z`, `torso_rpy`, `mean_xy` and `contacts` describe the current state.
@@ -185,16 +199,15 @@ class LeanWalkerBase(gymnasium.Env):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": round(1 / DT)}
     MODEL: ClassVar[RobotModel]
+    evofeat_fresh_reset: ClassVar[bool] = True
 
     def __init__(self, render_mode: str | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
         self._client = connect()
-        self._floor = load_floor(self._client)
-        self._robot = load_robot(self._client, self.MODEL)
+        self._load_world()
         self._index = index_robot(self._client, self._robot, self.MODEL)
-        self._saved = pb.saveState(physicsClientId=self._client)
         n_joints, n_feet = len(self._index.joints), len(self._index.feet)
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (n_joints,), np.float32)
         obs_dim = 8 + 2 * n_joints + n_feet
@@ -215,6 +228,14 @@ class LeanWalkerBase(gymnasium.Env):
         self.torso_rpy = (0.0, 0.0, 0.0)
         self.mean_xy = (0.0, 0.0)
         self.joints_at_limit = 0
+
+    def _load_world(self) -> None:
+        """Floor, robot and the state to reset to, into an empty world (body ids are the same each
+        time: the floor 0, the robot 1)."""
+        self._floor = load_floor(self._client)
+        self._robot = load_robot(self._client, self.MODEL)
+        self._saved = pb.saveState(physicsClientId=self._client)
+        self._stepped = False
 
     def render(self) -> np.ndarray | None:
         """A side view following the robot, drawn by pybullet's TinyRenderer (no display needed)."""
@@ -237,9 +258,12 @@ class LeanWalkerBase(gymnasium.Env):
         return np.array(self._contacts, np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        """Restore the state saved after loading (poses, speeds and the solver's contact cache, as the
+        """Rebuild the world if it has been stepped, restore the state saved after loading (as the
         reference does), then set the joint positions drawn with the reference's np_random calls."""
         super().reset(seed=seed)
+        if self._stepped:
+            empty_world(self._client)
+            self._load_world()
         joints = self._index.joints
         positions = [
             [self.np_random.uniform(low=-INITIAL_JOINT_RANGE, high=INITIAL_JOINT_RANGE)] for _ in joints
@@ -259,6 +283,7 @@ class LeanWalkerBase(gymnasium.Env):
         """In the reference's order: act, simulate, observe (with the previous step's contacts),
         progress, then this step's contacts, which HalfCheetah's termination uses."""
         self._apply(action)
+        self._stepped = True
         pb.stepSimulation(physicsClientId=self._client)
         obs = self._observe()
         potential = -self._target_distance / DT

@@ -5,9 +5,11 @@ the track cut into 110 sections with +1 for each new one, episodes of 10,000 ste
 when the car is stuck for 100 steps. The car model ships with pybullet; the track is evofeat's
 own (`evofeat.envs.track`), since the one of pybullet's demos is not in the pip package.
 
-Speed is the point of most choices here: the world (ground, walls as one static concave triangle
-mesh, car) is built once per environment and a reset only moves the car; rays see the walls
-alone through collision groups, so they need no filtering afterwards.
+Speed is the point of most choices here: ground, walls as one static concave triangle mesh, and
+the car; rays see the walls alone through collision groups, so they need no filtering afterwards.
+A reset after any step builds the world again in the same client: moving the car back would keep
+pybullet's contact manifolds and broadphase pairs of the episode before, and with them make an
+episode depend on what its environment ran before (see lean_walkers.LeanWalkerBase).
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ class RacecarEnv(gymnasium.Env):
     at the start of the track, on the centreline, heading along it."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": round(1 / (TIME_STEP * PHYSICS_STEPS))}
+    evofeat_fresh_reset = True
 
     def __init__(
         self, render_mode: str | None = None, track_seed: int = DEFAULT_TRACK_SEED, fixed_start: bool = False
@@ -74,16 +77,17 @@ class RacecarEnv(gymnasium.Env):
         self.observation_space = spaces.Box(0.0, 1.0, (LIDAR_RAYS,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._rays = np.stack([np.cos(LIDAR_ANGLES), np.sin(LIDAR_ANGLES), np.zeros(LIDAR_RAYS)], axis=1)
-        self._client = -1
+        with c_output_silenced():  # connecting prints "argv[0]=" from C
+            self._client = pb.connect(pb.DIRECT)
         self._build_world()
         self._progress = SectionProgress(0)
         self._hint: int | None = None
         self._idle_steps = 0
 
     def _build_world(self) -> None:
-        with c_output_silenced():  # connecting prints "argv[0]=" from C
-            self._client = pb.connect(pb.DIRECT)
         cid = self._client
+        pb.resetSimulation(physicsClientId=cid)
+        self._stepped = False
         pb.setGravity(0, 0, GRAVITY, physicsClientId=cid)
         pb.setTimeStep(TIME_STEP, physicsClientId=cid)
         # pairs in a fixed order, so an episode depends on its seed alone
@@ -142,6 +146,8 @@ class RacecarEnv(gymnasium.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        if self._stepped:
+            self._build_world()
         options = options or {}
         track = self.track
         if options.get("fixed_start", self.fixed_start):
@@ -168,6 +174,7 @@ class RacecarEnv(gymnasium.Env):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         cid = self._client
+        self._stepped = True
         self._apply(np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0))
         for _ in range(PHYSICS_STEPS):
             pb.stepSimulation(physicsClientId=cid)

@@ -115,12 +115,28 @@ def make_env(env_id: str, **kwargs: Any) -> gymnasium.Env:
     return gymnasium.make(env_id, disable_env_checker=True, **kwargs).unwrapped
 
 
+def resets_fresh(env: gymnasium.Env) -> bool:
+    """Whether `reset` leaves `env` as a newly made one would be, so it may run episode after episode.
+
+    Simulators keep state that reset does not touch (pybullet's contact caches, Box2D's world and
+    broadphase), and an episode would then depend on the episodes its environment ran before, which
+    depend on how a generation was split among workers. An environment class says it resets fresh
+    with the class attribute `evofeat_fresh_reset = True` (evofeat's own do); any other one is made
+    anew for every episode."""
+    return bool(getattr(env, "evofeat_fresh_reset", False))
+
+
 class LockstepEvaluator:
-    """Owns a growing pool of environments of one id and runs episode batches on them."""
+    """Owns a growing pool of environments of one id and runs episode batches on them.
+
+    Every episode starts on an environment in the state of a new one (see `resets_fresh`), so its
+    result depends on its parameters, seed and normalisation alone, never on the row it ran in, the
+    chunk it came with or the worker that ran it."""
 
     def __init__(self, spec: EvaluatorSpec) -> None:
         self.spec = spec
         self._envs: list[gymnasium.Env] = [self._make_env()]
+        self._used = [False]
         self.obs_dim, self.act_dim = env_dimensions(self._envs[0])
         space = self._envs[0].action_space
         self._act_low = np.broadcast_to(space.low.ravel().astype(np.float64), (self.act_dim,))
@@ -135,8 +151,15 @@ class LockstepEvaluator:
         return make_env(self.spec.env_id, **kwargs)
 
     def _environments(self, count: int) -> list[gymnasium.Env]:
+        """`count` environments ready for a new episode each."""
         while len(self._envs) < count:
             self._envs.append(self._make_env())
+            self._used.append(False)
+        for i in range(count):
+            if self._used[i] and not resets_fresh(self._envs[i]):
+                self._envs[i].close()
+                self._envs[i] = self._make_env()
+            self._used[i] = True
         return self._envs[:count]
 
     def kernel(self, weights: ExtractorWeights | None):

@@ -230,11 +230,10 @@ class LeanWalkerBase(gymnasium.Env):
         self.joints_at_limit = 0
 
     def _load_world(self) -> None:
-        """Floor, robot and the state to reset to, into an empty world (body ids are the same each
-        time: the floor 0, the robot 1)."""
+        """Floor and robot into an empty world (body ids are the same each time: the floor 0, the
+        robot 1). The world is then in the state the reference saves and restores at each reset."""
         self._floor = load_floor(self._client)
         self._robot = load_robot(self._client, self.MODEL)
-        self._saved = pb.saveState(physicsClientId=self._client)
         self._stepped = False
 
     def render(self) -> np.ndarray | None:
@@ -258,8 +257,8 @@ class LeanWalkerBase(gymnasium.Env):
         return np.array(self._contacts, np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        """Rebuild the world if it has been stepped, restore the state saved after loading (as the
-        reference does), then set the joint positions drawn with the reference's np_random calls."""
+        """Rebuild the world if it has been stepped (a new world is in the state the reference
+        restores), then set the joint positions drawn with the reference's np_random calls."""
         super().reset(seed=seed)
         if self._stepped:
             empty_world(self._client)
@@ -268,7 +267,6 @@ class LeanWalkerBase(gymnasium.Env):
         positions = [
             [self.np_random.uniform(low=-INITIAL_JOINT_RANGE, high=INITIAL_JOINT_RANGE)] for _ in joints
         ]
-        pb.restoreState(self._saved, physicsClientId=self._client)
         # one call: a single resetJointState costs about as much as all joints at once
         pb.resetJointStatesMultiDof(
             self._robot, joints, positions, [[0.0]] * len(joints), physicsClientId=self._client

@@ -155,3 +155,21 @@ def test_mse_stages_read_the_first_generation_at_or_past_each_fraction(tmp_path)
     # generations end at 250, 500, 750, 1000 steps with MSE 1, 2, 3, 4
     assert [mse_at(run, f) for f in (0.0, 0.5, 0.6, 1.0)] == [1.0, 2.0, 3.0, 4.0]
     assert math.isnan(mse_at(run, 1.5))
+
+
+def test_curves_against_es_steps_use_the_es_samples_steps_only(tmp_path):
+    """`--x es-steps`: the authors' axis, where pre-training and post-evaluation steps do not count."""
+    for seed in range(1, 4):
+        store = fake_run(tmp_path, "StS*", seed, final=10.0)
+        rows = store.read_metrics()
+        store.truncate_metrics(0)
+        for row in rows:  # a third of each generation's steps were ES samples
+            store.append_metrics({**row, "steps_es": row["steps"] / 3})
+    (env,) = analyse(tmp_path, x="es-steps").envs
+    assert env.grid[-1] == pytest.approx(BUDGET / 3)
+    mean, _, _ = env.bands["StS*"]
+    assert mean[-1] == pytest.approx(10.0)
+    (by_all_steps,) = analyse(tmp_path).envs
+    assert by_all_steps.grid[-1] == BUDGET
+    with pytest.raises(EvofeatError, match="es-steps"):
+        analyse(tmp_path, x="episodes")

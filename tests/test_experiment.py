@@ -25,7 +25,7 @@ from evofeat.train import Trainer, pretraining_key
 from test_cli import assert_one_line_error, evofeat
 from test_feature_training import COMPARED, FEATURES
 
-FAST_FEATURES = {**FEATURES, "run__steps": 1200, "features__max_updates": 4}
+FAST_FEATURES = {**FEATURES, "run__steps": 1200, "features__pretrain_max_updates": 4, "features__continual_max_updates": 4}
 
 TINY_EXPERIMENT = """
 [run]
@@ -45,7 +45,8 @@ pretrain_epochs = 3
 continual_epochs = 3
 replace_fraction = 0.05
 hidden = 16
-max_updates = 4
+pretrain_max_updates = 4
+continual_max_updates = 4
 [experiment]
 conditions = ["EtE", "StS"]
 seeds = [1, 2]

@@ -71,7 +71,7 @@ def train_loop(trainer: Trainer, store: RunStore, cache: PretrainedCache | None 
         f = c.features
         console.print(
             f"{c.run.condition}: collecting {f.random_episodes:,} random-action episodes, then pre-training "
-            f"for {f.pretrain_epochs} epochs" + (f" (at most {f.max_updates:,} updates)" if f.max_updates else ""),
+            f"for {f.pretrain_epochs} epochs" + (f" (at most {f.pretrain_max_updates:,} updates)" if f.pretrain_max_updates else ""),
             highlight=False,
         )
     try:
@@ -279,11 +279,14 @@ def report(
     folder: Annotated[Path, typer.Argument(help="experiment folder")],
     out: Annotated[Optional[Path], typer.Option(help="report folder (default: FOLDER/report)")] = None,
     allow_mixed: Annotated[bool, typer.Option(help="accept runs of one environment with different budgets")] = False,
+    x: Annotated[
+        str, typer.Option("--x", help="curves against all environment steps (steps) or the ES samples' only (es-steps)")
+    ] = "steps",
 ) -> None:
     """Figures (curves, mse), Mann–Whitney U tests and report.md / report.html of an experiment."""
     from evofeat.analysis.report import write_report
 
-    written = write_report(folder, out or folder / "report", allow_mixed=allow_mixed)
+    written = write_report(folder, out or folder / "report", allow_mixed=allow_mixed, x=x)
     for path in written:
         console.print(f"wrote {path}", highlight=False)
 

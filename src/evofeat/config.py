@@ -70,6 +70,9 @@ class PolicySection(_Section):
     normalize: bool = True
     normalize_fraction: float = Field(0.01, ge=0, le=1, description="share of episodes collecting input statistics")
     action_noise: float = Field(0.0, ge=0)
+    normalize_continual_features: bool = Field(
+        False, description="* conditions: normalise features with running statistics of all extractor versions"
+    )
 
 
 class EvalSection(_Section):
@@ -99,7 +102,8 @@ class FeaturesSection(_Section):
     sequence_steps: int = Field(50, ge=1, description="AE-FM trains on chunks of this many steps")
     batch_size: int = Field(50, ge=1)
     lr: float = Field(1e-3, gt=0)
-    max_updates: int | None = Field(None, ge=1, description="cap on minibatch updates per training phase")
+    pretrain_max_updates: int | None = Field(None, ge=1, description="cap on pre-training's minibatch updates")
+    continual_max_updates: int | None = Field(None, ge=1, description="cap on each generation's minibatch updates (*)")
     device: str = "cpu"
 
     @field_validator("device")

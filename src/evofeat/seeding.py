@@ -23,6 +23,7 @@ class Purpose(IntEnum):
     FEATURE_TRAINING = 8
     FEATURE_INIT = 9
     FEATURE_MSE = 10
+    FEATURE_SEGMENTS = 11
 
 
 def stream(run_seed: int, purpose: Purpose, generation: int = 0) -> np.random.Generator:

@@ -98,6 +98,11 @@ class Trainer:
             seed=c.run.seed,
         )
         self.normalizer = RunningNormalizer(self.policy.n_inputs)
+        # In * conditions the extractor changes every generation, and running statistics of its
+        # features would mix all its past versions: the features go in as they are, as in the
+        # authors' code, unless policy.normalize_continual_features asks for the mix.
+        continual = self.features is not None and self.features.continual
+        self.normalizes = c.policy.normalize and (not continual or c.policy.normalize_continual_features)
         self.counters = {"steps_es": 0, "steps_post": 0, "steps_features": 0, "wall_time": 0.0}
         self.best_post_fitness = -np.inf
         self.pretrained = self.features is None
@@ -200,9 +205,8 @@ class Trainer:
         best = int(np.argmax(fitness))
         champion = self._agent(sampled.population[best], sampled.norm, 0.0, t)
         batches = [champion.episodes(self.post_seeds())]
-        mean_length = float(sampled.results.steps.mean())
         if self.features is not None:
-            batches.append(self._collect_batch(t, 0, self.features.needed, mean_length))
+            batches.append(self._centroid_batch(t, 0, self.features.needed))
         prefetch = self.steps < self.config.run.steps and not (self.features and self.features.continual)
         if prefetch:
             results, upcoming = self._sample(backend, batches)
@@ -217,7 +221,11 @@ class Trainer:
 
         feature_metrics = {name: float("nan") for name in FEATURE_COLUMNS}
         if self.features is not None:
-            feature_metrics = self.features.learn(self._collect(backend, t, results[1], mean_length), t)
+            segments, steps = self.features.centroid_data(
+                results[1], lambda round_, left: backend.evaluate(self._centroid_batch(t, round_, left)), t
+            )
+            self.counters["steps_features"] += steps
+            feature_metrics = self.features.learn(segments, t)
 
         self.counters["wall_time"] += time.perf_counter() - started
         row = {
@@ -254,24 +262,11 @@ class Trainer:
         *done, results = backend.evaluate_many([*others, self._sample_episodes(population, self.es.generation + 1, norm)])
         return done, Sampled(population, norm, results)
 
-    def _collect_batch(self, t: int, round_: int, remaining: int, mean_length: float) -> EpisodeBatch:
-        return self.features.collect_batch(self.es.center, self._norm_arrays(), t, round_, remaining, mean_length)
-
-    def _collect(self, backend: Backend, t: int, first: EpisodeResults, mean_length: float) -> list:
-        """The centroid's episodes of this generation, topped up until `needed` transitions."""
-        trajectories, round_ = [], 0
-        results = first
-        while True:
-            self.counters["steps_features"] += int(results.steps.sum())
-            trajectories += results.trajectories
-            remaining = self.features.needed - sum(len(a) for _, a in trajectories)
-            if remaining <= 0:
-                return trajectories
-            round_ += 1
-            results = backend.evaluate(self._collect_batch(t, round_, remaining, mean_length))
+    def _centroid_batch(self, t: int, round_: int, remaining: int) -> EpisodeBatch:
+        return self.features.centroid_batch(self.es.center, self._norm_arrays(), t, round_, remaining)
 
     def _norm_arrays(self) -> Norm:
-        return self.normalizer.transform_arrays() if self.config.policy.normalize else (None, None)
+        return self.normalizer.transform_arrays() if self.normalizes else (None, None)
 
     def _sample_episodes(self, population: np.ndarray, t: int, norm: Norm) -> EpisodeBatch:
         """Each individual plays eval.episodes episodes; the two members of a mirrored pair play the
@@ -280,7 +275,7 @@ class Trainer:
         episodes = c.eval.episodes
         seeds = self._es_seeds(t)
         collect = np.zeros(seeds.size, dtype=bool)
-        if c.policy.normalize:
+        if self.normalizes:
             collect = stream(c.run.seed, Purpose.NORMALIZATION, t).random(seeds.size) < c.policy.normalize_fraction
         return EpisodeBatch(
             np.repeat(population, episodes, axis=0),

@@ -40,7 +40,9 @@ def _color(condition: str) -> str:
     return f"C{kinds.index(condition.rstrip('*'))}"
 
 
-def draw_curves(env: str, grid: np.ndarray, bands: dict[str, Band], confidence: float, path: Path) -> None:
+def draw_curves(
+    env: str, grid: np.ndarray, bands: dict[str, Band], confidence: float, path: Path, xlabel: str = "environment steps"
+) -> None:
     plt = _pyplot()
     panels = curve_panels(list(bands))
     fig, axes = plt.subplots(len(panels), 1, figsize=(8, 3.6 * len(panels)), sharex=True, squeeze=False)
@@ -56,7 +58,7 @@ def draw_curves(env: str, grid: np.ndarray, bands: dict[str, Band], confidence: 
             continual = any(c.endswith("*") for c in panel)
             ax.set_title("extractor trained during evolution (*)" if continual else "extractor pre-trained only", fontsize=10)
     fig.suptitle(f"{env}: post-evaluated best so far, mean and {confidence:.0%} bootstrap band of the mean")
-    axes[-1, 0].set_xlabel("environment steps")
+    axes[-1, 0].set_xlabel(xlabel)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -60,9 +60,11 @@ class EnvReport:
     finals: dict[str, np.ndarray] = field(init=False)
     comparisons: list[tuple[str, str, Comparison]] = field(init=False)
     mse: dict[str, list[np.ndarray]] = field(init=False)
+    x: str = "steps"  # the curves' x axis: a metrics column, X_AXES
 
     def __post_init__(self) -> None:
-        self.grid = np.linspace(0, max(self.budgets), GRID_POINTS)
+        end = max(self.budgets) if self.x == "steps" else max(r.metrics[-1][self.x] for rs in self.runs.values() for r in rs)
+        self.grid = np.linspace(0, end, GRID_POINTS)
         self.bands = {c: self._band(runs) for c, runs in self.runs.items()}
         self.finals = {c: np.array([r.best for r in runs]) for c, runs in self.runs.items()}
         self.comparisons = [
@@ -77,7 +79,7 @@ class EnvReport:
     def _band(self, runs: list[RunState]) -> Band:
         """Mean and band where every replication has reached the step (a mean over a changing set
         of runs would jump where one of them stops)."""
-        curves = np.array([step_curve(*_curve(r), self.grid) for r in runs])
+        curves = np.array([step_curve(*_curve(r, self.x), self.grid) for r in runs])
         complete = np.isfinite(curves).all(axis=0)
         band = np.full((3, self.grid.size), np.nan)
         if complete.any():
@@ -85,8 +87,13 @@ class EnvReport:
         return band[0], band[1], band[2]
 
 
-def _curve(run: RunState) -> tuple[np.ndarray, np.ndarray]:
-    return np.array([r["steps"] for r in run.metrics]), np.array([r["best_post_fitness"] for r in run.metrics])
+def _curve(run: RunState, x: str) -> tuple[np.ndarray, np.ndarray]:
+    return np.array([r[x] for r in run.metrics]), np.array([r["best_post_fitness"] for r in run.metrics])
+
+
+# The curves' x axis: every environment step of a run (evofeat's budget), or only the ES samples'
+# steps, as the authors' code counts them, to lay curves beside the paper's on its own axis.
+X_AXES = {"steps": ("steps", "environment steps"), "es-steps": ("steps_es", "ES sample steps (the authors' axis)")}
 
 
 @dataclass
@@ -97,8 +104,10 @@ class Report:
     failed: list[RunState]
 
 
-def analyse(folder: str | os.PathLike[str], allow_mixed: bool = False) -> Report:
-    """Every figure's data and every test of the experiment in `folder`."""
+def analyse(folder: str | os.PathLike[str], allow_mixed: bool = False, x: str = "steps") -> Report:
+    """Every figure's data and every test of the experiment in `folder`; `x` is a key of X_AXES."""
+    if x not in X_AXES:
+        raise EvofeatError(f"unknown x axis {x!r}: use one of {', '.join(X_AXES)}")
     runs = read_runs(folder)
     envs = list(dict.fromkeys(r.config.run.env for r in runs))
     for env in envs:
@@ -117,7 +126,7 @@ def analyse(folder: str | os.PathLike[str], allow_mixed: bool = False) -> Report
         if of_env:
             by_condition = {c: [r for r in of_env if r.config.run.condition == c] for c in CONDITIONS}
             budgets = sorted({r.config.run.steps for r in of_env})
-            reports.append(EnvReport(env, budgets, {c: v for c, v in by_condition.items() if v}))
+            reports.append(EnvReport(env, budgets, {c: v for c, v in by_condition.items() if v}, x=X_AXES[x][0]))
     return Report(
         Path(folder),
         reports,
@@ -223,14 +232,16 @@ def html(report: Report, out: Path) -> str:
     return f"<!DOCTYPE html>\n<html><head>{head}</head><body>\n{body}</body></html>\n"
 
 
-def write_report(folder: str | os.PathLike[str], out: str | os.PathLike[str], allow_mixed: bool = False) -> list[Path]:
+def write_report(
+    folder: str | os.PathLike[str], out: str | os.PathLike[str], allow_mixed: bool = False, x: str = "steps"
+) -> list[Path]:
     """Figures, report.md and report.html of the experiment in `folder`, written to `out`."""
-    report = analyse(folder, allow_mixed)
+    report = analyse(folder, allow_mixed, x)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for env in report.envs:
-        draw_curves(env.env, env.grid, env.bands, CONFIDENCE, out / curves_file(env.env))
+        draw_curves(env.env, env.grid, env.bands, CONFIDENCE, out / curves_file(env.env), X_AXES[x][1])
         written.append(out / curves_file(env.env))
         if env.mse:
             draw_mse(env.env, list(STAGES), env.mse, out / mse_file(env.env))

@@ -13,6 +13,7 @@ import hashlib
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,7 @@ from evofeat.errors import EvofeatError
 from evofeat.features.buffer import EpisodeBuffer
 from evofeat.features.extractors import EXTRACTORS, ExtractorSettings
 from evofeat.nets.feature_kernels import ExtractorWeights
-from evofeat.rollout.lockstep import EpisodeBatch
+from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
 from evofeat.seeding import Purpose, episode_seeds, stream
 from evofeat.store import flatten, load_npz, nest, save_npz_atomic
 
@@ -91,15 +92,14 @@ class FeatureLearning:
             self.buffer.add(obs, actions)
         self.buffer.freeze_capacity()
         self.extractor.set_standardization(self.buffer.all_observations())
-        return self._train(self.settings.pretrain_epochs, generation=0)
+        return self._train(self.settings.pretrain_epochs, self.settings.pretrain_max_updates, generation=0)
 
     # -- every generation ------------------------------------------------------------------------
 
-    def collect_batch(
-        self, center: np.ndarray, norm, generation: int, round_: int, remaining: int, mean_length: float
-    ) -> EpisodeBatch:
-        """Centroid episodes expected to yield `remaining` transitions (each capped at that)."""
-        count = max(1, math.ceil(remaining / max(mean_length, 1.0)))
+    def centroid_batch(self, center: np.ndarray, norm, generation: int, round_: int, remaining: int) -> EpisodeBatch:
+        """Whole centroid episodes (up to eval.max_steps), enough for `remaining` transitions if
+        each yields a full segment; `centroid_data` tops up when episodes are shorter."""
+        count = max(1, math.ceil(remaining / self.settings.segment_steps))
         seeds = episode_seeds(self.seed, Purpose.FEATURE_EPISODES, generation * 1000 + round_, count)
         return EpisodeBatch(
             params=np.broadcast_to(center, (count, center.size)),
@@ -108,32 +108,46 @@ class FeatureLearning:
             norm_inv_std=norm[1],
             extractor=self.weights(),
             record=True,
-            max_steps=remaining,
         )
 
-    def segments(self, trajectories: list[Trajectory]) -> list[Trajectory]:
-        """The first `needed` transitions of the episodes, cut into segments of `segment_steps`."""
-        out, left, size = [], self.needed, self.settings.segment_steps
-        for obs, actions in trajectories:
-            for begin in range(0, len(actions), size):
-                if left <= 0:
-                    return out
-                n = min(size, len(actions) - begin, left)
-                out.append((obs[begin : begin + n + 1], actions[begin : begin + n]))
-                left -= n
-        return out
+    def centroid_data(
+        self, first: EpisodeResults, more: Callable[[int, int], EpisodeResults], generation: int
+    ) -> tuple[list[Trajectory], int]:
+        """This generation's segments of the centroid's behaviour and the environment steps they cost.
 
-    def learn(self, trajectories: list[Trajectory], generation: int) -> dict[str, float]:
+        One segment of `segment_steps` transitions per whole episode, at an offset drawn uniformly
+        over the episode from the run's stream (the authors' `rollout_experience`); an episode
+        shorter than a segment goes in whole, and the last segment is cut to what is still needed.
+        `first` holds the first round's episodes, `more(round, remaining)` runs the next round of
+        `centroid_batch` episodes until the segments hold `needed` transitions."""
+        segments: list[Trajectory] = []
+        steps, round_, results, left = 0, 0, first, self.needed
+        while True:
+            rng = stream(self.seed, Purpose.FEATURE_SEGMENTS, generation * 1000 + round_)
+            steps += int(results.steps.sum())
+            for obs, actions in results.trajectories:
+                if left <= 0:
+                    break
+                n = min(self.settings.segment_steps, len(actions), left)
+                begin = int(rng.integers(0, len(actions) - n + 1))
+                segments.append((obs[begin : begin + n + 1], actions[begin : begin + n]))
+                left -= n
+            if left <= 0:
+                return segments, steps
+            round_ += 1
+            results = more(round_, left)
+
+    def learn(self, segments: list[Trajectory], generation: int) -> dict[str, float]:
         """MSE on the centroid's fresh data, then (in * conditions) renew the buffer and train."""
         fresh = EpisodeBuffer()
-        for obs, actions in self.segments(trajectories):
+        for obs, actions in segments:
             fresh.add(obs, actions)
         mse_policy = self.extractor.mse(fresh)
         train_time = 0.0
         if self.continual:
             for obs, actions in fresh.episodes:
                 self.buffer.add(obs, actions)
-            train_time = self._train(self.settings.continual_epochs, generation)
+            train_time = self._train(self.settings.continual_epochs, self.settings.continual_max_updates, generation)
         return {
             "feature_mse_policy": mse_policy,
             "feature_mse_buffer": self._buffer_mse(generation),
@@ -149,11 +163,9 @@ class FeatureLearning:
             self._frozen_buffer_mse = self.extractor.mse(self.buffer, MSE_BUFFER_SAMPLES, stream(self.seed, Purpose.FEATURE_MSE, 0))
         return self._frozen_buffer_mse
 
-    def _train(self, epochs: int, generation: int) -> float:
+    def _train(self, epochs: int, max_updates: int | None, generation: int) -> float:
         started = time.perf_counter()
-        self.extractor.fit(
-            self.buffer, epochs, self.settings.max_updates, stream(self.seed, Purpose.FEATURE_TRAINING, generation)
-        )
+        self.extractor.fit(self.buffer, epochs, max_updates, stream(self.seed, Purpose.FEATURE_TRAINING, generation))
         return time.perf_counter() - started
 
     # -- checkpoint ------------------------------------------------------------------------------
@@ -168,7 +180,7 @@ class FeatureLearning:
 
 # -- the pre-training cache ----------------------------------------------------------------------
 
-AFTER_PRETRAINING = ("continual_epochs", "replace_fraction", "segment_steps")  # [features] keys pre-training never reads
+AFTER_PRETRAINING = ("continual_epochs", "continual_max_updates", "replace_fraction", "segment_steps")  # [features] keys pre-training never reads
 
 
 @dataclass(frozen=True)

@@ -71,7 +71,7 @@ class PolicySection(_Section):
     normalize_fraction: float = Field(0.01, ge=0, le=1, description="share of episodes collecting input statistics")
     action_noise: float = Field(0.0, ge=0)
     normalize_continual_features: bool = Field(
-        False, description="* conditions: normalise features with running statistics of all extractor versions"
+        True, description="* conditions: normalise features with running statistics of all extractor versions"
     )
 
 

@@ -98,9 +98,9 @@ class Trainer:
             seed=c.run.seed,
         )
         self.normalizer = RunningNormalizer(self.policy.n_inputs)
-        # In * conditions the extractor changes every generation, and running statistics of its
-        # features would mix all its past versions: the features go in as they are, as in the
-        # authors' code, unless policy.normalize_continual_features asks for the mix.
+        # In * conditions the extractor changes every generation, so running statistics of its
+        # features mix all its past versions; policy.normalize_continual_features = false gives the
+        # features as they are, as the authors' code does (it did worse in a small comparison).
         continual = self.features is not None and self.features.continual
         self.normalizes = c.policy.normalize and (not continual or c.policy.normalize_continual_features)
         self.counters = {"steps_es": 0, "steps_post": 0, "steps_features": 0, "wall_time": 0.0}

@@ -2,11 +2,13 @@
 `segment_steps` transitions per episode at an offset drawn uniformly over it, topped up with more
 episodes until the segments hold `needed` transitions."""
 
+from dataclasses import fields
+
 import numpy as np
 
 from evofeat.config import FeaturesSection
 from evofeat.features.phase import FeatureLearning
-from evofeat.rollout.lockstep import EpisodeResults
+from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
 
 OBS, ACT = 3, 2
 
@@ -75,4 +77,5 @@ def test_the_segments_depend_on_the_run_seed_and_generation_only():
 def test_a_centroid_batch_plays_whole_episodes():
     learning = phase()
     batch = learning.centroid_batch(np.zeros(7), (None, None), generation=2, round_=0, remaining=150)
-    assert len(batch) == 2 and batch.max_steps is None and batch.record
+    assert len(batch) == 2 and batch.record
+    assert "max_steps" not in {f.name for f in fields(EpisodeBatch)}  # no batch can cut its episodes

@@ -31,6 +31,7 @@ class EpisodeBatch:
     policy-input sums of episode k (for the running normaliser). `extractor` is None for EtE.
     `record` asks for every episode's observations and actions (data for feature learning);
     `random_actions` plays uniformly random actions instead of the policy (the initial dataset).
+    Every episode runs to its end or to the evaluator's max_steps: none is ever cut shorter.
     """
 
     params: np.ndarray
@@ -41,7 +42,6 @@ class EpisodeBatch:
     extractor: ExtractorWeights | None = None
     record: bool = False
     random_actions: bool = False
-    max_steps: int | None = None
 
     def __len__(self) -> int:
         return int(self.seeds.shape[0])
@@ -182,7 +182,7 @@ class LockstepEvaluator:
     def _run(self, batch: EpisodeBatch, on_step: StepHook | None) -> EpisodeResults:
         k = len(batch)
         envs = self._environments(k)
-        max_steps = batch.max_steps or self.spec.max_steps
+        max_steps = self.spec.max_steps
         kernel = self.kernel(batch.extractor)
         policy = MLPPolicy(kernel.feature_dim, self.act_dim, self.spec.hidden)
         obs = np.empty((k, self.obs_dim))

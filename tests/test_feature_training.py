@@ -33,7 +33,9 @@ def compared(store):
 
 
 def test_star_condition_keeps_learning_and_tracks_policy_data(tmp_path, tiny_config):
-    star_store, star, star_versions = run(tmp_path, "star", tiny_config(run__condition="StS*", **FEATURES))
+    # running statistics, as StS has, so that generation 1 sees the same inputs in both runs
+    star_config = tiny_config(run__condition="StS*", policy__continual_features="running", **FEATURES)
+    star_store, star, star_versions = run(tmp_path, "star", star_config)
     base_store, base, base_versions = run(tmp_path, "base", tiny_config(run__condition="StS", **FEATURES))
     assert len(star_versions) >= 3
     # * : new weights every generation; without *: the pre-trained weights forever
@@ -104,3 +106,49 @@ def test_saved_agent_replays_with_the_features_it_was_evolved_with(tmp_path, tin
     finally:
         backend.close()
     assert float(replay.returns.mean()) == store.read_metrics()[-1]["best_post_fitness"]
+
+
+@pytest.mark.parametrize("condition", ["AE-FM*", "StS*"])
+def test_buffer_feature_statistics_are_those_of_each_episode_run_alone(condition):
+    """feature_sums runs the buffer's episodes in lockstep, padded to the longest; each episode's
+    features must be those its own kernel gives (LSTM state and window from its own start)."""
+    from evofeat.config import FeaturesSection
+    from evofeat.features.phase import FeatureLearning
+    from evofeat.nets.feature_kernels import make_kernel
+
+    rng = np.random.default_rng(0)
+    learning = FeatureLearning(condition, FeaturesSection(hidden=8), 5, 2, seed=1)
+    for length in (3, 17, 1, 9):
+        learning.buffer.add(rng.normal(size=(length + 1, 5)), rng.uniform(-1, 1, (length, 2)))
+    learning.extractor.set_standardization(learning.buffer.all_observations())
+    total, total_sq, count = learning.feature_sums()
+    seen = []
+    for obs, actions in learning.buffer.episodes:
+        kernel = make_kernel(learning.weights(), 5)
+        kernel.start(obs[:1].astype(np.float64))
+        for t in range(len(actions)):
+            seen.append(kernel.features(np.arange(1), obs[t : t + 1].astype(np.float64))[0])
+            kernel.acted(np.arange(1), actions[t : t + 1].astype(np.float64))
+    seen = np.array(seen)
+    assert count == len(seen) == 30
+    np.testing.assert_allclose(total, seen.sum(axis=0), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(total_sq, (seen**2).sum(axis=0), rtol=1e-12, atol=1e-12)
+
+
+def test_star_policy_inputs_are_normalised_with_the_current_extractor_on_the_buffer(tmp_path, tiny_config):
+    """policy.continual_features = buffer: after every training phase the statistics are the
+    buffer's features under the new extractor alone, never a mix of versions."""
+    config = tiny_config(run__condition="StS*", policy__continual_features="buffer", **FEATURES)
+    store = RunStore.create(tmp_path / "run", config.resolved())
+    trainer = Trainer(config, store)
+    checked = []
+
+    def check(row):
+        total, total_sq, count = trainer.features.feature_sums()
+        assert trainer.normalizer.count == count == trainer.features.buffer.transitions
+        np.testing.assert_array_equal(trainer.normalizer.sum, total)
+        np.testing.assert_array_equal(trainer.normalizer.sumsq, total_sq)
+        checked.append(trainer.features.extractor.version)
+
+    trainer.run(check)
+    assert len(checked) >= 3 and len(set(checked)) == len(checked)

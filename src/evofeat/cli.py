@@ -25,9 +25,11 @@ from evofeat.experiment import ExperimentProgress, plan_experiment, read_runs, r
 from evofeat.features.phase import PretrainedCache
 from evofeat.progress import TrainingProgress
 from evofeat.rollout import make_backend
+from evofeat.rollout.backends import WorkersUnavailable
 from evofeat.seeding import Purpose, episode_seeds
 from evofeat.store import RunStore, run_name
-from evofeat.train import Trainer, evaluator_spec, pretraining_key
+from evofeat.signals import exit_status, stop_on_signals, stop_reason
+from evofeat.train import Trainer, budget_note, check_runnable, evaluator_spec, generation_steps_bound, pretraining_key
 
 app = typer.Typer(
     help="Evolution strategies for robot control with self-supervised feature extractors "
@@ -57,13 +59,16 @@ def parallel_overrides(backend: str | None, workers: int | None, ray_address: st
 
 
 def train_loop(trainer: Trainer, store: RunStore, cache: PretrainedCache | None = None) -> None:
-    """Run to the budget with a progress line; on Ctrl-C the last checkpoint stays and we say so."""
+    """Run to the budget with a progress line; on Ctrl-C, SIGTERM or SIGHUP the last checkpoint
+    stays and we say how to go on."""
     c = trainer.config
     console.print(
         f"run {store.path}  env {c.run.env}  condition {c.run.condition}  seed {c.run.seed}  "
         f"budget {c.run.steps:,} steps  backend {c.parallel.backend} × {c.parallel.workers}",
         highlight=False,
     )
+    if trainer.steps == 0 and c.run.steps < generation_steps_bound(c):
+        console.print(budget_note(c), highlight=False)
     cached = cache.path(pretraining_key(c)[0]) if cache is not None else None
     if not trainer.pretrained and cached is not None and cached.is_file():
         console.print(f"{c.run.condition}: reusing the random-action dataset and pre-training in {cached.parent}", highlight=False)
@@ -77,11 +82,21 @@ def train_loop(trainer: Trainer, store: RunStore, cache: PretrainedCache | None 
     try:
         with TrainingProgress(console, c.run.steps, trainer.steps) as progress:
             trainer.run(progress)
-    except KeyboardInterrupt:
-        err_console.print(
-            f"interrupted after generation {trainer.es.generation}; continue with `evofeat resume {store.path}`"
+    except KeyboardInterrupt as stop:
+        where = (
+            f"after generation {trainer.es.generation}; continue with"
+            if store.has_checkpoint()
+            else "before the first checkpoint; start it again from the beginning with"
         )
-        raise typer.Exit(130) from None
+        err_console.print(f"{stop_reason(stop)} {where} `evofeat resume {store.path}`", highlight=False)
+        raise typer.Exit(exit_status(stop)) from None
+    except WorkersUnavailable as err:
+        err_console.print(
+            f"error: {err}; the checkpoint of generation {trainer.es.generation} stays: continue with "
+            f"`evofeat resume {store.path}` once workers can run (--ray-address local for a Ray on this machine)",
+            highlight=False, markup=False, soft_wrap=True,
+        )
+        raise typer.Exit(1) from None
     console.print(
         f"done: {trainer.es.generation} generations, {trainer.steps:,} steps, "
         f"best post-evaluated fitness {trainer.best_post_fitness:.2f}",
@@ -127,9 +142,11 @@ def train(
     flags = {("run", k): v for k, v in dict(env=env, condition=condition, steps=steps, seed=seed, out=out).items() if v is not None}
     flags.update(parallel_overrides(backend, workers, ray_address))
     config = load_config(preset, flags, set_ or []).resolved()
+    check_runnable(config)
     store = RunStore.create(Path(config.run.out) / run_name(config), config)
     cache = PretrainedCache(pretrained) if pretrained is not None else None
-    train_loop(Trainer(config, store, pretrained=cache), store, cache)
+    with store.lock():
+        train_loop(Trainer(config, store, pretrained=cache), store, cache)
 
 
 @app.command()
@@ -140,21 +157,24 @@ def resume(
     backend: BackendOpt = None,
     ray_address: RayAddressOpt = None,
 ) -> None:
-    """Continue a stopped run from its last checkpoint; the numbers are those of a run that never stopped."""
+    """Continue a stopped run from its last checkpoint; the numbers are those of a run that never
+    stopped. A run stopped before its first checkpoint starts again from the beginning."""
     store = RunStore.open(run_dir)
-    if not store.has_checkpoint():
-        fail(f"{run_dir} has no checkpoint yet: start it again with `evofeat train`")
-    data = store.load_config().model_dump()
-    for (section, key), value in parallel_overrides(backend, workers, ray_address).items():
-        data[section][key] = value
-    if steps is not None:
-        data["run"]["steps"] = steps
-    config = load_config(None, {(s, k): v for s, sec in data.items() for k, v in sec.items()})
-    trainer = Trainer(config, store)
-    if trainer.finished:
-        console.print(f"{run_dir} already finished: {trainer.steps:,} of {config.run.steps:,} steps (raise --steps to go on)")
-        return
-    train_loop(trainer, store)
+    with store.lock():
+        recorded = store.load_config()
+        data = recorded.model_dump()
+        for (section, key), value in parallel_overrides(backend, workers, ray_address).items():
+            data[section][key] = value
+        if steps is not None:
+            data["run"]["steps"] = steps
+        config = load_config(None, {(s, k): v for s, sec in data.items() for k, v in sec.items()})
+        trainer = Trainer(config, store)  # refuses a checkpoint made under other settings
+        if config.run.steps != recorded.run.steps:
+            store.save_config(recorded.model_copy(update={"run": recorded.run.model_copy(update={"steps": config.run.steps})}))
+        if trainer.finished:
+            console.print(f"{run_dir} already finished: {trainer.steps:,} of {config.run.steps:,} steps (raise --steps to go on)")
+            return
+        train_loop(trainer, store)
 
 
 def print_episodes(returns: np.ndarray, steps: np.ndarray) -> None:
@@ -177,7 +197,7 @@ def eval_(
     chosen = backend or config.parallel.backend
     runner = make_backend(
         chosen, evaluator_spec(config), min(workers or int(config.parallel.workers), episodes),
-        config.parallel.ray_address,
+        config.parallel.ray_address, config.parallel.lost_workers_timeout_s,
     )
     try:
         results = runner.evaluate(agent.episodes(episode_seeds(seed, Purpose.EVAL_EPISODES, 0, episodes)))
@@ -256,11 +276,19 @@ def experiment(
     try:
         with ExperimentProgress(console, plan.states()) as progress:
             runs = run_experiment(plan, progress)
-    except KeyboardInterrupt:
-        err_console.print(f"interrupted; run the same command again to continue (see `evofeat status {out}`)")
-        raise typer.Exit(130) from None
+    except KeyboardInterrupt as stop:
+        err_console.print(f"{stop_reason(stop)}; run the same command again to continue (see `evofeat status {out}`)")
+        raise typer.Exit(exit_status(stop)) from None
+    except WorkersUnavailable as err:
+        err_console.print(
+            f"error: {err}; checkpoints stay: run the same command again once workers can run", highlight=False, markup=False
+        )
+        raise typer.Exit(1) from None
     failed = [r for r in runs if r.status == "failed"]
+    running = [r for r in runs if r.status == "running"]
     console.print(f"{sum(r.finished for r in runs)} of {len(runs)} runs finished; `evofeat report {out}` makes the figures", highlight=False)
+    if running:
+        console.print(f"{len(running)} run(s) left to the other process(es) training them: {', '.join(r.path.name for r in running)}", highlight=False)
     if failed:
         err_console.print(f"{len(failed)} run(s) failed: {', '.join(r.path.name for r in failed)} (their error.txt says why)")
         raise typer.Exit(1)
@@ -292,7 +320,9 @@ def report(
 
 
 def main() -> None:
-    """Entry point: usage errors are click's (exit 2); EvofeatError is one line on stderr, exit 2."""
+    """Entry point: usage errors are click's (exit 2); EvofeatError is one line on stderr, exit 2.
+    SIGTERM and SIGHUP stop a run as Ctrl-C does."""
+    stop_on_signals()
     try:
         app()
     except EvofeatError as err:

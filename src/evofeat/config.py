@@ -70,8 +70,10 @@ class PolicySection(_Section):
     normalize: bool = True
     normalize_fraction: float = Field(0.01, ge=0, le=1, description="share of episodes collecting input statistics")
     action_noise: float = Field(0.0, ge=0)
-    normalize_continual_features: bool = Field(
-        True, description="* conditions: normalise features with running statistics of all extractor versions"
+    continual_features: Literal["raw", "buffer", "running"] = Field(
+        "raw",
+        description="* conditions: features as they are, as the authors' code (raw); normalised with statistics "
+        "of the buffer under the extractor in use (buffer), or with running statistics of all versions (running)",
     )
 
 
@@ -85,7 +87,10 @@ class ParallelSection(_Section):
     backend: Literal["serial", "processes", "ray"] = "processes"
     workers: int | None = Field(None, ge=1, description="None: one per core")
     ray_address: str | None = Field(
-        None, description="ray: the cluster to join ('auto': the one this machine is in); None: a local Ray"
+        None, description="ray: the cluster to join ('auto': the one this machine is in); None or 'local': a local Ray"
+    )
+    lost_workers_timeout_s: float = Field(
+        60.0, gt=0, description="ray: stop when lost actors find no live node with a CPU for this long"
     )
 
 

@@ -32,9 +32,11 @@ from rich.table import Table
 from evofeat.config import CONDITIONS, Config, build_config, load_config, read_toml, resolve_preset_path
 from evofeat.envs import resolve_env_id
 from evofeat.errors import EvofeatError
-from evofeat.features.phase import PretrainedCache, differences
-from evofeat.store import RunStore, run_name
-from evofeat.train import Trainer
+from evofeat.features.phase import PretrainedCache, differences, uses_extractor
+from evofeat.rollout.backends import WorkersUnavailable
+from evofeat.runlock import holder
+from evofeat.store import RunExists, RunStore, run_name
+from evofeat.train import Trainer, check_runnable
 
 GRID_KEYS = ("conditions", "seeds", "envs")
 SET_BY_GRID = ("env", "condition", "seed", "out")  # [run] keys the grid and --out decide
@@ -159,6 +161,7 @@ class RunState:
     config: Config
     metrics: list[dict[str, float]]
     error: str | None  # last line of the traceback of the last failed attempt
+    holder: str | None = None  # 'pid 123 on host' while a process trains the run
 
     @property
     def steps(self) -> int:
@@ -173,7 +176,14 @@ class RunState:
         return self.steps >= self.config.run.steps
 
     @property
+    def overshoot(self) -> float:
+        """Steps past the budget, as a share of it (a run ends only after a whole generation)."""
+        return max(0.0, self.steps / self.config.run.steps - 1.0)
+
+    @property
     def status(self) -> str:
+        if self.holder is not None:  # also a finished run that `resume --steps` is taking further
+            return "running"
         if self.finished:
             return "finished"
         if self.error is not None:
@@ -188,7 +198,7 @@ def read_run(path: Path) -> RunState:
     if error_file.is_file():
         lines = [line for line in error_file.read_text().splitlines() if line.strip()]
         error = lines[-1] if lines else "unknown error"
-    return RunState(path, store.load_config(), store.read_metrics(), error)
+    return RunState(path, store.load_config(), store.read_metrics(), error, holder(path))
 
 
 def read_runs(folder: str | os.PathLike[str]) -> list[RunState]:
@@ -228,6 +238,8 @@ def plan_experiment(
     out = Path(out)
     base, grid = load_experiment(path, conditions, seeds, overrides, sets)
     configs = run_configs(base, grid, out)
+    for config in {(c.run.env, uses_extractor(c.run.condition)): c for c in configs}.values():
+        check_runnable(config)
     dirs = [out / run_name(config) for config in configs]
     for config, run_dir in zip(configs, dirs):
         if (run_dir / "config.toml").is_file():
@@ -238,10 +250,18 @@ def plan_experiment(
                     f"{run_dir} was started with other settings ({'; '.join(changed)}): "
                     "use another --out or the same settings"
                 )
-    stores = [
-        RunStore.open(d) if (d / "config.toml").is_file() else RunStore.create(d, c) for c, d in zip(configs, dirs)
-    ]
-    return Plan(out, grid, configs, stores)
+    return Plan(out, grid, configs, [_created(d, c) for c, d in zip(configs, dirs)])
+
+
+def _created(run_dir: Path, config: Config) -> RunStore:
+    """The run's store, created unless it exists; another experiment process may create it
+    between our look and our write, which is as good."""
+    if not (run_dir / "config.toml").is_file():
+        try:
+            return RunStore.create(run_dir, config)
+        except RunExists:
+            pass
+    return RunStore.open(run_dir)
 
 
 # -- running --------------------------------------------------------------------------------------
@@ -330,25 +350,42 @@ class ExperimentProgress:
 def run_experiment(plan: Plan, progress: ExperimentProgress) -> list[RunState]:
     """Run every unfinished run to its budget, one after the other, each with all workers.
 
-    Returns the runs' final states. KeyboardInterrupt stops everything (checkpoints stay); any
-    other exception ends only its run, recorded in RUN/error.txt.
+    Runs another process holds are left to it, so several experiment processes on one folder (on
+    one machine or on several sharing a disk) split the grid between them. Returns the runs' final
+    states. KeyboardInterrupt stops everything (checkpoints stay); any other exception ends only
+    its run, recorded in RUN/error.txt.
     """
     cache = PretrainedCache(plan.out / PRETRAINED_DIR)
     for config, store in zip(plan.configs, plan.stores):
-        run = read_run(store.path)
-        if run.finished:
+        if read_run(store.path).status in ("finished", "running"):
             continue
-        error_file = store.path / ERROR_FILE
-        error_file.unlink(missing_ok=True)
-        progress.start(run)
-        error = None
         try:
-            Trainer(config, store, pretrained=cache).run(progress.generation)
-        except Exception as err:  # noqa: BLE001 - a failed run must not stop the grid
-            error_file.write_text(traceback.format_exc())
-            error = f"{type(err).__name__}: {err}"
-        progress.end(error)
+            lock = store.lock()
+        except EvofeatError:
+            continue  # taken by another process since we looked
+        try:
+            run = read_run(store.path)
+            if run.finished:  # finished by another process before we held it
+                continue
+            _train_one(config, store, cache, run, progress)
+        finally:
+            lock.release()
     return plan.states()
+
+
+def _train_one(config: Config, store: RunStore, cache: PretrainedCache, run: RunState, progress: ExperimentProgress) -> None:
+    error_file = store.path / ERROR_FILE
+    error_file.unlink(missing_ok=True)
+    progress.start(run)
+    error = None
+    try:
+        Trainer(config, store, pretrained=cache).run(progress.generation)
+    except WorkersUnavailable:
+        raise  # the next run would find no workers either
+    except Exception as err:  # noqa: BLE001 - a failed run must not stop the grid
+        error_file.write_text(traceback.format_exc())
+        error = f"{type(err).__name__}: {err}"
+    progress.end(error)
 
 
 # -- status ---------------------------------------------------------------------------------------
@@ -361,14 +398,16 @@ def _compact(steps: int) -> str:
     return str(steps)
 
 
-MARKS = {"finished": "✓", "failed": "failed", "unfinished": "…", "not started": "not started"}
+MARKS = {"finished": "✓", "running": "running", "failed": "failed", "unfinished": "…", "not started": "not started"}
+OVERSHOOT_SHOWN = 0.1  # a finished run's steps past its budget are shown from this share on
 
 
 def _cell(run: RunState | None) -> str:
     if run is None:
         return ""
     best = "" if math.isnan(run.best) else f"{run.best:.1f}\n"
-    return f"{best}{_compact(run.steps)}/{_compact(run.config.run.steps)} {MARKS[run.status]}"
+    over = f" +{run.overshoot:.0%}" if run.overshoot >= OVERSHOOT_SHOWN else ""
+    return f"{best}{_compact(run.steps)}/{_compact(run.config.run.steps)}{over} {MARKS[run.status]}"
 
 
 def status_table(runs: list[RunState]) -> Table:
@@ -389,6 +428,6 @@ def status_summary(runs: list[RunState]) -> str:
     done = sum(min(r.steps, r.config.run.steps) for r in runs)
     total = sum(r.config.run.steps for r in runs)
     return (
-        f"{counts['finished']} of {len(runs)} runs finished, {counts['unfinished']} unfinished, "
+        f"{counts['finished']} of {len(runs)} runs finished, {counts['running']} running, {counts['unfinished']} unfinished, "
         f"{counts['failed']} failed, {counts['not started']} not started; {done:,} of {total:,} steps"
     )

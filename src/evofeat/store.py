@@ -17,6 +17,7 @@ import tomli_w
 
 from evofeat.config import Config, build_config, read_toml
 from evofeat.errors import EvofeatError
+from evofeat.runlock import LOCK_FILE, RunHeld, RunLock
 
 METRICS_COLUMNS = (
     "generation",
@@ -34,6 +35,10 @@ METRICS_COLUMNS = (
     "feature_train_time",
     "wall_time",
 )
+
+
+class RunExists(EvofeatError):
+    """The run directory to create is already there."""
 
 
 def run_name(config: Config) -> str:
@@ -87,15 +92,37 @@ class RunStore:
 
     @classmethod
     def create(cls, path: str | os.PathLike[str], config: Config) -> RunStore:
+        """A new run directory. config.toml appears whole and only once: of two processes creating
+        the same run, one gets RunExists."""
         store = cls(path)
-        if store.path.exists() and any(store.path.iterdir()):
-            raise EvofeatError(
+        if store.path.exists() and any(p.name != LOCK_FILE for p in store.path.iterdir()):
+            raise RunExists(
                 f"run directory {store.path} already exists; continue it with "
                 f"`evofeat resume {store.path}` or choose another --out/--seed"
             )
         (store.path / "checkpoint").mkdir(parents=True, exist_ok=True)
-        store.config_path.write_text(tomli_w.dumps(config.to_toml_dict()))
+        tmp = store.path / f"config.toml.{os.getpid()}.tmp"
+        tmp.write_text(tomli_w.dumps(config.to_toml_dict()))
+        try:
+            os.link(tmp, store.config_path)  # fails if it exists: exclusive and atomic
+        except FileExistsError:
+            raise RunExists(f"run directory {store.path} was just created by another process") from None
+        finally:
+            tmp.unlink()
         return store
+
+    def lock(self) -> RunLock:
+        """Hold the run for writing; EvofeatError naming the holder if another process does."""
+        try:
+            return RunLock(self.path).acquire()
+        except RunHeld as err:
+            raise EvofeatError(str(err)) from None
+
+    def save_config(self, config: Config) -> None:
+        """Replace config.toml atomically (resume --steps records the new budget)."""
+        tmp = self.config_path.with_name("config.toml.tmp")
+        tmp.write_text(tomli_w.dumps(config.to_toml_dict()))
+        os.replace(tmp, self.config_path)
 
     @classmethod
     def open(cls, path: str | os.PathLike[str]) -> RunStore:
@@ -116,10 +143,23 @@ class RunStore:
             writer.writerow({k: row[k] for k in METRICS_COLUMNS})
 
     def read_metrics(self) -> list[dict[str, float]]:
+        """The rows of metrics.csv, refused unless they are generations 1..G in order (two
+        writers or a hand edit would otherwise feed figures and tests silently)."""
         if not self.metrics_path.exists():
             return []
-        with open(self.metrics_path, newline="") as fh:
-            return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+        try:
+            with open(self.metrics_path, newline="") as fh:
+                rows = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+        except (ValueError, TypeError) as err:
+            raise EvofeatError(f"{self.metrics_path} is not a metrics table ({err})") from None
+        generations = [row.get("generation") for row in rows]
+        if generations != list(range(1, len(rows) + 1)):
+            at = next(i for i, g in enumerate(generations) if g != i + 1)
+            raise EvofeatError(
+                f"{self.metrics_path} is not one row per generation 1..{len(rows)} "
+                f"(row {at + 1} is generation {generations[at]}); it was written by two processes or edited"
+            )
+        return rows
 
     def truncate_metrics(self, generation: int) -> None:
         """Drop rows past the checkpoint (written before a crash prevented the checkpoint)."""

@@ -8,17 +8,27 @@ generation), so a resumed run recomputes exactly what an uninterrupted run would
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import torch
 
 from evofeat.agent import Agent
 from evofeat.config import Config
 from evofeat.es import OpenAIES
-from evofeat.features.phase import AFTER_PRETRAINING, FeatureLearning, Pretrained, PretrainedCache, uses_extractor
+from evofeat.errors import EvofeatError
+from evofeat.features.phase import (
+    AFTER_PRETRAINING,
+    FeatureLearning,
+    Pretrained,
+    PretrainedCache,
+    differences,
+    uses_extractor,
+)
 from evofeat.nets import MLPPolicy, RunningNormalizer
 from evofeat.rollout import Backend, EpisodeBatch, EpisodeResults, make_backend
 from evofeat.rollout.lockstep import EvaluatorSpec, env_dimensions, make_env
@@ -69,8 +79,42 @@ def env_dims(env_id: str) -> tuple[int, int]:
     env = make_env(env_id)
     try:
         return env_dimensions(env)
+    except ValueError as err:
+        raise EvofeatError(str(err)) from None
     finally:
         env.close()
+
+
+def check_runnable(config: Config) -> None:
+    """What can fail before the first episode, checked before a run directory is written: the
+    environment's spaces and the extractor's device."""
+    env_dims(config.env_id)
+    device = config.features.device
+    if uses_extractor(config.run.condition) and device.startswith("cuda") and not torch.cuda.is_available():
+        raise EvofeatError(f"features.device = {device!r} but this machine has no CUDA device: use cpu")
+
+
+def generation_steps_bound(config: Config) -> int:
+    """The most steps one generation's ES samples and post-evaluation can take: every episode
+    running to eval.max_steps. A run ends only after a whole generation."""
+    c = config.resolved()
+    return (2 * c.es.sample_size * c.eval.episodes + c.eval.post_episodes) * int(c.eval.max_steps)
+
+
+def budget_note(config: Config) -> str:
+    c = config.resolved()
+    return (
+        f"note: one generation can take up to {generation_steps_bound(c):,} steps "
+        f"({2 * c.es.sample_size} samples × {c.eval.episodes} episode(s) + {c.eval.post_episodes} post-evaluation "
+        f"episodes, up to {c.eval.max_steps:,} steps each), more than the budget of {c.run.steps:,}; "
+        "the run ends only after a whole generation, so it may use more"
+    )
+
+
+def run_settings(config: Config) -> dict[str, Any]:
+    """The settings a run's numbers depend on: all but [parallel], where the run is, its budget and
+    whether it writes traces. A checkpoint records them; a resume under others is refused."""
+    return config.model_dump(exclude={"parallel": True, "run": {"out", "steps", "trace"}})
 
 
 class Trainer:
@@ -82,6 +126,7 @@ class Trainer:
         self.config = config.resolved()
         self.store = store
         c = self.config
+        check_runnable(c)
         obs_dim, act_dim = env_dims(c.env_id)
         self.features = (
             FeatureLearning(c.run.condition, c.features, obs_dim, act_dim, c.run.seed)
@@ -99,10 +144,13 @@ class Trainer:
         )
         self.normalizer = RunningNormalizer(self.policy.n_inputs)
         # In * conditions the extractor changes every generation, so running statistics of its
-        # features mix all its past versions; policy.normalize_continual_features = false gives the
-        # features as they are, as the authors' code does (it did worse in a small comparison).
+        # features would mix all its past versions: by default the policy gets the raw features,
+        # as in the authors' code; `buffer` recomputes the statistics on the buffer after each
+        # training phase (policy.continual_features; the README has the comparison).
         continual = self.features is not None and self.features.continual
-        self.normalizes = c.policy.normalize and (not continual or c.policy.normalize_continual_features)
+        mode = c.policy.continual_features if continual else "running"
+        self.normalizes = c.policy.normalize and mode != "raw"
+        self.buffer_statistics = self.normalizes and mode == "buffer"
         self.counters = {"steps_es": 0, "steps_post": 0, "steps_features": 0, "wall_time": 0.0}
         self.best_post_fitness = -np.inf
         self.pretrained = self.features is None
@@ -121,17 +169,31 @@ class Trainer:
 
     @property
     def finished(self) -> bool:
-        return self.pretrained and self.steps >= self.config.run.steps
+        """The budget is spent, and at least one generation ran (a random dataset larger than the
+        budget would otherwise leave a run without an agent)."""
+        return self.pretrained and self.es.generation >= 1 and self.steps >= self.config.run.steps
 
     def state_dict(self) -> dict[str, dict[str, np.ndarray]]:
         trainer = {k: np.array(v) for k, v in self.counters.items()}
         trainer["best_post_fitness"] = np.array(self.best_post_fitness)
-        state = {"es": self.es.state_dict(), "normalizer": self.normalizer.state_dict(), "trainer": trainer}
+        state = {
+            "es": self.es.state_dict(),
+            "normalizer": self.normalizer.state_dict(),
+            "trainer": trainer,
+            "run": {"settings": np.array(json.dumps(run_settings(self.config), sort_keys=True))},
+        }
         if self.features is not None:
             state.update(self.features.state_dict())
         return state
 
     def _load(self, state: dict[str, dict[str, np.ndarray]]) -> None:
+        if "run" in state:  # checkpoints from before settings were recorded have none to compare
+            changed = differences(json.loads(str(state["run"]["settings"])), run_settings(self.config))
+            if changed:
+                raise EvofeatError(
+                    f"{self.store.config_path} differs from the settings its checkpoint was trained with "
+                    f"({'; '.join(changed)}): put them back, or train a new run"
+                )
         self.es.load_state_dict(state["es"])
         self.normalizer.load_state_dict(state["normalizer"])
         trainer = state["trainer"]
@@ -148,7 +210,11 @@ class Trainer:
     def run(self, on_generation: GenerationCallback | None = None) -> None:
         parallel = self.config.parallel
         backend = self._backend or make_backend(
-            parallel.backend, evaluator_spec(self.config), int(parallel.workers), parallel.ray_address
+            parallel.backend,
+            evaluator_spec(self.config),
+            int(parallel.workers),
+            parallel.ray_address,
+            parallel.lost_workers_timeout_s,
         )
         try:
             if not self.pretrained:
@@ -178,6 +244,7 @@ class Trainer:
             if self._cache is not None:
                 self._cache.save(*key, Pretrained(self.features.state_dict(), steps))
         self.counters["steps_features"] += steps
+        self._restart_statistics()
         self.pretrained = True
         self.counters["wall_time"] += time.perf_counter() - started
         self.store.save_checkpoint(self.state_dict())
@@ -226,6 +293,7 @@ class Trainer:
             )
             self.counters["steps_features"] += steps
             feature_metrics = self.features.learn(segments, t)
+            self._restart_statistics()
 
         self.counters["wall_time"] += time.perf_counter() - started
         row = {
@@ -265,6 +333,10 @@ class Trainer:
     def _centroid_batch(self, t: int, round_: int, remaining: int) -> EpisodeBatch:
         return self.features.centroid_batch(self.es.center, self._norm_arrays(), t, round_, remaining)
 
+    def _restart_statistics(self) -> None:
+        if self.buffer_statistics:
+            self.normalizer.restart(*self.features.feature_sums())
+
     def _norm_arrays(self) -> Norm:
         return self.normalizer.transform_arrays() if self.normalizes else (None, None)
 
@@ -275,7 +347,7 @@ class Trainer:
         episodes = c.eval.episodes
         seeds = self._es_seeds(t)
         collect = np.zeros(seeds.size, dtype=bool)
-        if self.normalizes:
+        if self.normalizes and not self.buffer_statistics:
             collect = stream(c.run.seed, Purpose.NORMALIZATION, t).random(seeds.size) < c.policy.normalize_fraction
         return EpisodeBatch(
             np.repeat(population, episodes, axis=0),

@@ -130,7 +130,7 @@ def analyse(folder: str | os.PathLike[str], allow_mixed: bool = False, x: str = 
     return Report(
         Path(folder),
         reports,
-        unfinished=[r for r in runs if r.status in ("unfinished", "not started")],
+        unfinished=[r for r in runs if r.status in ("unfinished", "running", "not started")],
         failed=[r for r in runs if r.status == "failed"],
     )
 

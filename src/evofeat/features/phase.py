@@ -19,13 +19,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from evofeat.config import FeaturesSection
 from evofeat.errors import EvofeatError
 from evofeat.features.buffer import EpisodeBuffer
 from evofeat.features.extractors import EXTRACTORS, ExtractorSettings
-from evofeat.nets.feature_kernels import ExtractorWeights
+from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
 from evofeat.seeding import Purpose, episode_seeds, stream
 from evofeat.store import flatten, load_npz, nest, save_npz_atomic
@@ -42,8 +41,6 @@ class FeatureLearning:
     """Extractor + buffer + the schedule by which they learn."""
 
     def __init__(self, condition: str, settings: FeaturesSection, obs_dim: int, act_dim: int, seed: int) -> None:
-        if settings.device.startswith("cuda") and not torch.cuda.is_available():
-            raise ValueError(f"features.device = {settings.device!r} but no CUDA device is available")
         self.settings = settings
         self.seed = seed
         self.continual = condition.endswith("*")
@@ -167,6 +164,30 @@ class FeatureLearning:
         started = time.perf_counter()
         self.extractor.fit(self.buffer, epochs, max_updates, stream(self.seed, Purpose.FEATURE_TRAINING, generation))
         return time.perf_counter() - started
+
+    def feature_sums(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """Sum and sum of squares of the features the extractor now in use gives at every step of
+        the buffer, and their count: input statistics that belong to one extractor version.
+
+        The buffer's episodes run in lockstep through the workers' kernel (so the features are the
+        ones a policy would see, LSTM state and window included); rows past their end are fed their
+        last observation and left out of the sums."""
+        kernel = make_kernel(self.weights(), self.buffer.episodes[0][0].shape[1])
+        lengths = np.array([len(a) for _, a in self.buffer.episodes])
+        longest = int(lengths.max())
+        obs = np.stack([np.pad(o[:-1], ((0, longest - len(a)), (0, 0)), mode="edge") for o, a in self.buffer.episodes])
+        actions = np.stack([np.pad(a, ((0, longest - len(a)), (0, 0)), mode="edge") for _, a in self.buffer.episodes])
+        rows = np.arange(len(lengths))
+        total = np.zeros(kernel.feature_dim)
+        total_sq = np.zeros(kernel.feature_dim)
+        kernel.start(obs[:, 0].astype(np.float64))
+        for t in range(longest):
+            x = kernel.features(rows, obs[:, t].astype(np.float64))
+            alive = x[t < lengths]
+            total += alive.sum(axis=0)
+            total_sq += (alive**2).sum(axis=0)
+            kernel.acted(rows, actions[:, t].astype(np.float64))
+        return total, total_sq, int(lengths.sum())
 
     # -- checkpoint ------------------------------------------------------------------------------
 

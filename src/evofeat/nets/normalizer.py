@@ -27,6 +27,11 @@ class RunningNormalizer:
         self.sumsq += total_sq
         self.count += float(count)
 
+    def restart(self, total: np.ndarray, total_sq: np.ndarray, count: float) -> None:
+        """Forget what was seen: the statistics are now those of these sums alone."""
+        self.sum, self.sumsq, self.count = np.zeros(self.size), np.zeros(self.size), 0.0
+        self.update(total, total_sq, count)
+
     @property
     def mean(self) -> np.ndarray:
         return self.sum / self.count if self.count > 0 else np.zeros(self.size)

@@ -11,6 +11,8 @@ from __future__ import annotations
 import importlib.util
 import multiprocessing as mp
 import os
+import signal
+import time
 import traceback
 from abc import ABC, abstractmethod
 from collections import deque
@@ -77,6 +79,13 @@ class WorkerLost(Exception):
     """A worker vanished (process killed, node lost) and took the chunk it was running with it."""
 
 
+class WorkersUnavailable(RuntimeError):
+    """Lost workers cannot be replaced (no node left that can run one): the run must stop."""
+
+
+POLL_S = 1.0  # the longest a pool blocks in one wait, so Ctrl-C and SIGTERM are handled at once
+
+
 class WorkerPool(ABC):
     """Slots of long-lived workers, one chunk at a time each, fed from a queue as they become free.
 
@@ -103,8 +112,13 @@ class WorkerPool(ABC):
         """Hand `chunk` to the idle worker in `slot`."""
 
     @abstractmethod
-    def _wait(self, tokens: list[Hashable]) -> Hashable:
-        """Block until one of `tokens` is ready and return it."""
+    def _wait(self, tokens: list[Hashable], timeout: float) -> Hashable | None:
+        """Block until one of `tokens` is ready and return it, or None after `timeout` seconds."""
+
+    def _check_stalled(self, seconds: float) -> None:
+        """Called while nothing has become ready for `seconds`: raise WorkersUnavailable if the
+        workers cannot come back. Processes always give a result or end-of-file, so by default
+        there is nothing to check."""
 
     @abstractmethod
     def _outcome(self, token: Hashable) -> Any:
@@ -119,11 +133,16 @@ class WorkerPool(ABC):
         queue = deque(range(len(chunks)))
         running: dict[Hashable, tuple[int, int]] = {}  # token -> (slot, chunk index)
         losses = 0
+        progress = time.monotonic()
         while queue or running:
             while queue and self._idle:
                 slot, index = self._idle.popleft(), queue.popleft()
                 running[self._submit(slot, chunks[index])] = (slot, index)
-            token = self._wait([*running, *self._starting])
+            token = self._wait([*running, *self._starting], POLL_S)
+            if token is None:
+                self._check_stalled(time.monotonic() - progress)
+                continue
+            progress = time.monotonic()
             slot, index = running.pop(token) if token in running else (self._starting.pop(token), None)
             try:
                 outcome = self._outcome(token)
@@ -160,6 +179,12 @@ def single_threaded_env() -> Iterator[None]:
 def _serve(conn: Connection, spec: EvaluatorSpec) -> None:
     """A worker process: say it is ready, then run chunks until the driver hangs up. Errors go back
     as tracebacks (an exception may not pickle) and end the worker."""
+    # The driver stops its workers: Ctrl-C or a closed terminal (sent to the whole process group)
+    # must not kill one mid-chunk first, and terminate() must work even if the driver, stopping,
+    # already ignores SIGTERM (ignored signals are inherited).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
         evaluator = LockstepEvaluator(spec)
         conn.send(("ok", None))
@@ -206,9 +231,10 @@ class ProcessPool(WorkerPool):
             pass  # the worker is gone: its pipe is at end-of-file and _outcome says so
         return slot
 
-    def _wait(self, tokens: list[Hashable]) -> int:
+    def _wait(self, tokens: list[Hashable], timeout: float) -> int | None:
         by_conn = {self._conns[slot]: slot for slot in tokens}
-        return by_conn[wait(list(by_conn))[0]]
+        ready = wait(list(by_conn), timeout)
+        return by_conn[ready[0]] if ready else None
 
     def _outcome(self, token: Hashable) -> Any:
         try:
@@ -263,8 +289,11 @@ class ProcessBackend(PoolBackend):
 BACKENDS = ("serial", "processes", "ray")
 
 
-def make_backend(name: str, spec: EvaluatorSpec, workers: int, ray_address: str | None = None) -> Backend:
-    """The backend `name`; `ray_address` (ray only): a cluster to join, None for a local Ray."""
+def make_backend(
+    name: str, spec: EvaluatorSpec, workers: int, ray_address: str | None = None, lost_workers_timeout_s: float = 60.0
+) -> Backend:
+    """The backend `name`; `ray_address` (ray only): a cluster to join, None for a local Ray;
+    `lost_workers_timeout_s` (ray only): how long lost actors may stay unplaceable before the run stops."""
     if name == "serial":
         return SerialBackend(spec)
     if name == "processes":
@@ -274,5 +303,5 @@ def make_backend(name: str, spec: EvaluatorSpec, workers: int, ray_address: str 
             raise EvofeatError("the ray backend needs Ray: pip install 'evofeat[ray]'")
         from evofeat.rollout.ray_backend import RayBackend
 
-        return RayBackend(spec, workers, ray_address)
+        return RayBackend(spec, workers, ray_address, lost_workers_timeout_s)
     raise ValueError(f"unknown backend {name!r}: use one of {', '.join(BACKENDS)}")

@@ -15,7 +15,7 @@ from dataclasses import replace
 from typing import Any
 
 from evofeat.nets.feature_kernels import ExtractorWeights
-from evofeat.rollout.backends import SINGLE_THREAD_ENV, PoolBackend, WorkerLost, WorkerPool
+from evofeat.rollout.backends import SINGLE_THREAD_ENV, PoolBackend, WorkerLost, WorkerPool, WorkersUnavailable
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec, LockstepEvaluator
 
 # Ray's servers listen on all interfaces unless the node address is loopback, which Ray picks only
@@ -24,10 +24,12 @@ LOCAL_ONLY_ENV = ("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
 
 def connect(address: str | None, cpus: int) -> bool:
-    """Join the Ray cluster at `address` ("auto": the one this machine belongs to), or, with None,
-    start a private Ray with `cpus` CPUs, without dashboard and reachable from this machine only
+    """Join the Ray cluster at `address` ("auto": the one this machine belongs to), or, with None
+    or "local", start a private Ray with `cpus` CPUs, without dashboard and reachable from this machine only
     (when Ray was not imported before). True when this call connected, so the caller disconnects;
     False when Ray was already initialised (by a test, a notebook, an experiment)."""
+    if address == "local":
+        address = None
     if address is None and "ray" not in sys.modules:
         os.environ.setdefault(*LOCAL_ONLY_ENV)
     import ray
@@ -69,10 +71,11 @@ class ActorPool(WorkerPool):
     A dead actor (killed, or its node lost) is replaced by a new one, which Ray places wherever a
     CPU is free; an actor whose __init__ failed is a bug and ends the run with its error."""
 
-    def __init__(self, spec: EvaluatorSpec, size: int) -> None:
+    def __init__(self, spec: EvaluatorSpec, size: int, lost_workers_timeout_s: float = 60.0) -> None:
         import ray
 
         self._spec = spec
+        self._timeout = lost_workers_timeout_s
         self._actor_class = ray.remote(num_cpus=1, runtime_env={"env_vars": SINGLE_THREAD_ENV})(EpisodeActor)
         self._actors: dict[int, Any] = {}
         self._weights: dict[tuple[str, int], Any] = {}
@@ -106,10 +109,23 @@ class ActorPool(WorkerPool):
         weights = None if chunk.extractor is None else self._weights[_version(chunk.extractor)]
         return self._actors[slot].run.remote(replace(chunk, extractor=None), weights)
 
-    def _wait(self, tokens: list[Hashable]) -> Hashable:
+    def _wait(self, tokens: list[Hashable], timeout: float) -> Hashable | None:
         import ray
 
-        return ray.wait(tokens, num_returns=1)[0][0]
+        ready, _ = ray.wait(tokens, num_returns=1, timeout=timeout)
+        return ready[0] if ready else None
+
+    def _check_stalled(self, seconds: float) -> None:
+        """After the timeout without a result, stop if no live node can run an actor: the actors
+        that replace lost ones would wait for a CPU forever. While one can, actors may still be
+        on their way (a node joining, an autoscaler) and the wait goes on."""
+        if seconds < self._timeout:
+            return
+        if not cpu_nodes():
+            raise WorkersUnavailable(
+                f"Ray lost all nodes able to run workers: no live node with a CPU for {seconds:.0f} s "
+                "(parallel.lost_workers_timeout_s)"
+            )
 
     def _outcome(self, token: Hashable) -> Any:
         import ray
@@ -128,18 +144,34 @@ class ActorPool(WorkerPool):
         import ray
 
         for actor in self._actors.values():
-            ray.kill(actor)
+            try:
+                ray.kill(actor)
+            except Exception:  # noqa: BLE001 - its node may be gone with it; nothing left to stop
+                pass
         self._actors.clear()
         self._weights.clear()
+
+
+def cpu_nodes() -> list[str]:
+    """IDs of the live nodes that offer at least one CPU; none when Ray's control store is gone."""
+    import ray
+
+    try:
+        nodes = ray.nodes()
+    except Exception:  # noqa: BLE001 - the GCS itself is unreachable: no node can be used
+        return []
+    return [n["NodeID"] for n in nodes if n.get("Alive") and n.get("Resources", {}).get("CPU", 0) >= 1]
 
 
 class RayBackend(PoolBackend):
     """Long-lived Ray actors, created once per run: a local Ray (address None) or a cluster."""
 
-    def __init__(self, spec: EvaluatorSpec, workers: int, address: str | None = None) -> None:
+    def __init__(
+        self, spec: EvaluatorSpec, workers: int, address: str | None = None, lost_workers_timeout_s: float = 60.0
+    ) -> None:
         self._connected = connect(address, workers)
         try:
-            super().__init__(ActorPool(spec, workers))
+            super().__init__(ActorPool(spec, workers, lost_workers_timeout_s))
         except BaseException:
             self._disconnect()
             raise

@@ -1,0 +1,184 @@
+"""Run safety through the console command (issue 12): one writer per run folder, nothing written
+for input that cannot run, resume that checks what it resumes, signals, the budget said aloud."""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import tomllib
+
+from evofeat.runlock import RunLock
+from evofeat.store import RunStore
+
+from test_cli import TINY, assert_one_line_error, evofeat
+
+FEATURE_TINY = [
+    *TINY, "--condition", "StS", "--set", "features.hidden=8", "--set", "features.pretrain_epochs=2",
+    "--set", "features.replace_fraction=0.05",
+]
+GRID = """
+[run]
+steps = 400
+[es]
+sample_size = 3
+[eval]
+max_steps = 40
+post_episodes = 2
+[parallel]
+backend = "serial"
+[experiment]
+conditions = ["EtE"]
+seeds = "1-4"
+"""
+
+
+def start(*args):
+    env = dict(os.environ, COLUMNS="200", PYTHONUNBUFFERED="1")
+    return subprocess.Popen(
+        [sys.executable, "-c", "from evofeat.cli import main; main()", *map(str, args)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+
+
+def wait_for(predicate, timeout=120.0):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.05)
+
+
+def comparable(run_dir):
+    rows = RunStore(run_dir).read_metrics()
+    for row in rows:
+        row.pop("wall_time")
+    return rows
+
+
+def test_two_experiment_processes_share_the_grid_instead_of_duplicating_it(tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text(GRID)
+    first, second = start("experiment", grid, "--out", tmp_path / "exp"), start("experiment", grid, "--out", tmp_path / "exp")
+    outputs = [p.communicate(timeout=300) for p in (first, second)]
+    for (out, err), process in zip(outputs, (first, second)):
+        assert process.returncode == 0, err
+    started = [line for out, _ in outputs for line in out.splitlines() if "starting at" in line]
+    names = sorted(re.search(r"(\S+) starting at", line).group(1) for line in started)
+    assert names == [f"walker2d-EtE-s{s}" for s in range(1, 5)], "each run trained by exactly one process"
+    for seed in range(1, 5):
+        rows = RunStore(tmp_path / "exp" / f"walker2d-EtE-s{seed}").read_metrics()  # refuses duplicates
+        assert rows and rows[-1]["steps"] >= 400
+    status = evofeat("status", tmp_path / "exp")
+    assert "4 of 4 runs finished" in status.stdout
+
+
+def test_a_held_run_is_refused_shown_as_running_and_left_to_its_holder(tmp_path):
+    ok = evofeat("train", "--steps", 100, "--out", tmp_path, *TINY)
+    assert ok.returncode == 0, ok.stderr
+    run = tmp_path / "walker2d-EtE-s1"
+    with RunLock(run):
+        refused = evofeat("resume", run, "--steps", 400)
+        assert_one_line_error(refused, str(run), f"pid {os.getpid()}")
+        status = evofeat("status", tmp_path)
+        assert "running" in status.stdout and "1 running" in status.stdout
+    assert evofeat("resume", run, "--steps", 400, "--backend", "serial").returncode == 0
+
+
+@pytest.mark.parametrize(
+    "args, fragments",
+    [
+        (["--env", "CartPole-v1"], ["CartPole-v1", "Box", "Discrete"]),
+        (["--condition", "AE", "--set", "features.device=cuda"], ["features.device", "cuda", "cpu"]),
+    ],
+)
+def test_input_that_cannot_run_is_refused_before_anything_is_written(tmp_path, args, fragments):
+    assert_one_line_error(evofeat("train", *args, "--out", tmp_path, *TINY), *fragments)
+    assert not any(tmp_path.iterdir())
+    grid = tmp_path / "grid.toml"
+    grid.write_text(GRID)
+    env = args[1] if args[0] == "--env" else "walker2d"
+    extra = ["--set", args[3]] if args[0] == "--condition" else []
+    conditions = "AE" if extra else "EtE"
+    grid.write_text(GRID.replace("[experiment]", f'[experiment]\nenvs = ["{env}"]').replace('["EtE"]', f'["{conditions}"]'))
+    assert_one_line_error(evofeat("experiment", grid, "--out", tmp_path / "exp", *extra), *fragments)
+    assert not (tmp_path / "exp").exists()
+
+
+def test_sigint_during_pretraining_then_resume_gives_the_uninterrupted_run(tmp_path):
+    args = ["--steps", 300, *FEATURE_TINY, "--set", "features.random_episodes=600"]
+    straight = evofeat("train", "--out", tmp_path / "a", *args)
+    assert straight.returncode == 0, straight.stderr
+    process = start("train", "--out", tmp_path / "b", *args)
+    wait_for(lambda: "random-action episodes" in process.stdout.readline())
+    time.sleep(1.0)  # inside the random dataset or pre-training
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    run = tmp_path / "b" / "walker2d-StS-s1"
+    assert process.returncode == 130, err
+    assert "before the first checkpoint" in err and f"evofeat resume {run}" in err
+    assert not RunStore(run).has_checkpoint()
+    resumed = evofeat("resume", run)
+    assert resumed.returncode == 0, resumed.stderr
+    np.testing.assert_equal(comparable(run), comparable(tmp_path / "a" / "walker2d-StS-s1"))
+
+
+@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_sigterm_and_sighup_keep_the_checkpoint_and_say_how_to_resume(tmp_path, sig, status):
+    process = start("train", "--steps", 100_000, "--out", tmp_path, *TINY)
+    run = tmp_path / "walker2d-EtE-s1"
+    wait_for(lambda: RunStore(run).has_checkpoint())
+    process.send_signal(sig)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == status, err
+    assert f"stopped by {signal.Signals(sig).name} after generation" in err
+    assert "Traceback" not in err
+    generations = len(RunStore(run).read_metrics())
+    resumed = evofeat("resume", run, "--steps", 900, "--backend", "serial")
+    assert resumed.returncode == 0, resumed.stderr
+    assert len(RunStore(run).read_metrics()) > generations
+
+
+def test_resume_refuses_an_edited_config_and_records_a_new_budget(tmp_path):
+    ok = evofeat("train", "--steps", 100, "--seed", 2, "--out", tmp_path, *TINY)
+    assert ok.returncode == 0, ok.stderr
+    run = tmp_path / "walker2d-EtE-s2"
+    config = run / "config.toml"
+    original = config.read_text()
+    for old, new, key in (("seed = 2", "seed = 7", "run.seed"), ('condition = "EtE"', 'condition = "StS"', "run.condition"),
+                          ("hidden = 64", "hidden = 32", "policy.hidden")):
+        assert old in original
+        config.write_text(original.replace(old, new, 1))
+        assert_one_line_error(evofeat("resume", run), key, "checkpoint")
+    config.write_text(original)
+
+    longer = evofeat("resume", run, "--steps", 600, "--backend", "serial")
+    assert longer.returncode == 0, longer.stderr
+    assert tomllib.loads(config.read_text())["run"]["steps"] == 600
+    assert tomllib.loads(config.read_text())["parallel"] == tomllib.loads(original)["parallel"]
+    again = evofeat("resume", run)
+    assert "already finished" in again.stdout and "of 600 steps" in again.stdout
+
+
+def test_status_and_report_refuse_metrics_that_are_not_one_row_per_generation(tmp_path):
+    ok = evofeat("train", "--steps", 400, "--out", tmp_path, *TINY)
+    assert ok.returncode == 0, ok.stderr
+    metrics = tmp_path / "walker2d-EtE-s1" / "metrics.csv"
+    header, *rows = metrics.read_text().splitlines()
+    assert len(rows) >= 2
+    metrics.write_text("\n".join([header, rows[0], *rows]) + "\n")  # generation 1 twice
+    for command in ("status", "report"):
+        assert_one_line_error(evofeat(command, tmp_path), str(metrics), "one row per generation")
+
+
+def test_a_budget_below_one_generation_is_said_before_training_and_shown_by_status(tmp_path):
+    ok = evofeat("train", "--steps", 30, "--out", tmp_path, *TINY)
+    assert ok.returncode == 0, ok.stderr
+    # 3 mirrored pairs and 2 post-evaluation episodes of at most 40 steps
+    assert "one generation can take up to 320 steps" in ok.stdout and "budget of 30" in ok.stdout
+    steps = RunStore(tmp_path / "walker2d-EtE-s1").read_metrics()[-1]["steps"]
+    status = evofeat("status", tmp_path)
+    assert f"+{steps / 30 - 1:.0%}" in status.stdout

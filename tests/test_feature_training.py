@@ -152,3 +152,16 @@ def test_star_policy_inputs_are_normalised_with_the_current_extractor_on_the_buf
 
     trainer.run(check)
     assert len(checked) >= 3 and len(set(checked)) == len(checked)
+
+
+def test_numbers_do_not_depend_on_the_torch_threads_the_process_started_with(tmp_path, tiny_config):
+    """torch's reductions give other last bits with other thread counts; features.threads fixes
+    the count, so a machine's cores (or a caller's set_num_threads) cannot change a run."""
+    import torch
+
+    config = tiny_config(run__condition="StS*", **FEATURES)
+    runs = []
+    for threads in (2, 1):
+        torch.set_num_threads(threads)
+        runs.append(compared(run(tmp_path, f"t{threads}", config)[0]))
+    np.testing.assert_equal(runs[0], runs[1])

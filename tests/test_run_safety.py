@@ -53,9 +53,11 @@ def wait_for(predicate, timeout=120.0):
 
 
 def comparable(run_dir):
+    """metrics.csv without its clock readings."""
     rows = RunStore(run_dir).read_metrics()
     for row in rows:
         row.pop("wall_time")
+        row.pop("feature_train_time")
     return rows
 
 
@@ -182,3 +184,20 @@ def test_a_budget_below_one_generation_is_said_before_training_and_shown_by_stat
     steps = RunStore(tmp_path / "walker2d-EtE-s1").read_metrics()[-1]["steps"]
     status = evofeat("status", tmp_path)
     assert f"+{steps / 30 - 1:.0%}" in status.stdout
+
+
+def test_runs_at_once_give_the_numbers_of_the_sequential_experiment(tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text(
+        GRID.replace('["EtE"]', '["EtE", "StS*"]').replace('"1-4"', '"1-2"')
+        + "[features]\nhidden = 8\nrandom_episodes = 20\npretrain_epochs = 2\ncontinual_epochs = 2\nreplace_fraction = 0.05\n"
+    )
+    sequential = evofeat("experiment", grid, "--out", tmp_path / "one")
+    assert sequential.returncode == 0, sequential.stderr
+    parallel = evofeat("experiment", grid, "--out", tmp_path / "two", "--parallel-runs", 2, "--workers-per-run", 1)
+    assert parallel.returncode == 0, parallel.stderr
+    assert "2 at once with 1 workers each" in parallel.stdout and "4 of 4 runs finished" in parallel.stdout
+    names = sorted(p.name for p in (tmp_path / "one").iterdir() if (p / "config.toml").is_file())
+    assert len(names) == 4
+    for name in names:
+        np.testing.assert_equal(comparable(tmp_path / "two" / name), comparable(tmp_path / "one" / name), err_msg=name)

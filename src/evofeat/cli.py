@@ -5,6 +5,7 @@ Bad input ends with one line on stderr naming the value and what is allowed, exi
 
 from __future__ import annotations
 
+import os
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -21,7 +22,15 @@ from evofeat.agent import Agent
 from evofeat.config import Config, load_config
 from evofeat.envs import ENVIRONMENTS
 from evofeat.errors import EvofeatError
-from evofeat.experiment import ExperimentProgress, plan_experiment, read_runs, run_experiment, status_summary, status_table
+from evofeat.experiment import (
+    ExperimentProgress,
+    plan_experiment,
+    read_runs,
+    run_at_once,
+    run_experiment,
+    status_summary,
+    status_table,
+)
 from evofeat.features.phase import PretrainedCache
 from evofeat.progress import TrainingProgress
 from evofeat.rollout import make_backend
@@ -264,18 +273,25 @@ def experiment(
     workers: WorkersOpt = None,
     backend: BackendOpt = None,
     ray_address: RayAddressOpt = None,
+    parallel_runs: Annotated[int, typer.Option(min=1, help="runs trained at once, each in its own process")] = 1,
+    workers_per_run: Annotated[
+        Optional[int], typer.Option(min=1, help="workers of each run (default: --workers, or the cores / --parallel-runs)")
+    ] = None,
 ) -> None:
     """Run every env × condition × seed of the grid; started again, it skips finished runs and resumes the others."""
+    if parallel_runs > 1 or workers_per_run is not None:
+        workers = workers_per_run or workers or max(1, (os.cpu_count() or 1) // parallel_runs)
     plan = plan_experiment(file, out, conditions, seeds, parallel_overrides(backend, workers, ray_address), set_ or [])
     grid = plan.grid
     console.print(
         f"experiment {out}: {len(grid.envs)} env × {len(grid.conditions)} conditions × {len(grid.seeds)} seeds "
-        f"= {len(grid)} runs  ({', '.join(grid.conditions)}; seeds {', '.join(map(str, grid.seeds))})",
+        f"= {len(grid)} runs  ({', '.join(grid.conditions)}; seeds {', '.join(map(str, grid.seeds))})"
+        + (f"; {parallel_runs} at once with {workers} workers each" if parallel_runs > 1 else ""),
         highlight=False,
     )
     try:
         with ExperimentProgress(console, plan.states()) as progress:
-            runs = run_experiment(plan, progress)
+            runs = run_at_once(plan, parallel_runs, progress) if parallel_runs > 1 else run_experiment(plan, progress)
     except KeyboardInterrupt as stop:
         err_console.print(f"{stop_reason(stop)}; run the same command again to continue (see `evofeat status {out}`)")
         raise typer.Exit(exit_status(stop)) from None

@@ -110,6 +110,9 @@ class FeaturesSection(_Section):
     pretrain_max_updates: int | None = Field(None, ge=1, description="cap on pre-training's minibatch updates")
     continual_max_updates: int | None = Field(None, ge=1, description="cap on each generation's minibatch updates (*)")
     device: str = "cpu"
+    threads: int = Field(
+        1, ge=1, description="torch threads of the main process (process-wide); the numbers depend on it"
+    )
 
     @field_validator("device")
     @classmethod

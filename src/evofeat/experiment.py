@@ -17,7 +17,9 @@ An experiment file is a run config (the sections of a preset) with an optional t
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
 import os
+import sys
 import time
 import traceback
 from dataclasses import dataclass
@@ -337,6 +339,14 @@ class ExperimentProgress:
             self.console.print(f"{name} failed: {error} (see {self._run.path / ERROR_FILE})", highlight=False)
         self._show(f"{name} {'done' if error is None else 'failed'}", force=True)
 
+    def refresh(self, runs: list[RunState]) -> None:
+        """Progress read from the run directories, for runs trained by other processes."""
+        self.done_runs = sum(r.finished for r in runs)
+        self.failed_runs = sum(r.status == "failed" for r in runs)
+        self.steps_done = sum(min(r.steps, r.config.run.steps) for r in runs)
+        running = [r.path.name for r in runs if r.status == "running"]
+        self._show(f"{len(running)} running: {', '.join(running)}" if running else "")
+
     def _show(self, detail: str, force: bool = False) -> None:
         if self._bar is not None:
             self._bar.update(self._task, completed=self.steps_done, description=self._describe(detail))
@@ -371,6 +381,41 @@ def run_experiment(plan: Plan, progress: ExperimentProgress) -> list[RunState]:
         finally:
             lock.release()
     return plan.states()
+
+
+def run_at_once(plan: Plan, processes: int, progress: ExperimentProgress, poll_s: float = 2.0) -> list[RunState]:
+    """`processes` runs at once: as many processes each go through the plan with run_experiment,
+    and the run locks give every run to exactly one of them. A run's numbers do not depend on which
+    process trains it or on its worker count. SIGINT or SIGTERM here stops them all cleanly."""
+    context = mp.get_context("spawn")  # pybullet and torch must not be forked
+    started = [context.Process(target=_take_runs, args=(plan,), daemon=False) for _ in range(processes)]
+    for process in started:
+        process.start()
+    try:
+        while any(p.is_alive() for p in started):
+            progress.refresh(plan.states())
+            time.sleep(poll_s)
+    finally:
+        for process in started:
+            if process.is_alive():
+                process.terminate()  # SIGTERM: each stops its run as Ctrl-C would
+        for process in started:
+            process.join()
+    return plan.states()
+
+
+def _take_runs(plan: Plan) -> None:
+    """One of run_at_once's processes: quiet, and stopped by SIGTERM like the CLI."""
+    from evofeat.signals import stop_on_signals
+
+    stop_on_signals()
+    quiet = Console(file=open(os.devnull, "w"))  # noqa: SIM115 - lives as long as the process
+    try:
+        run_experiment(plan, ExperimentProgress(quiet, plan.states()))
+    except KeyboardInterrupt:
+        pass  # checkpoints stay; the parent reports
+    except WorkersUnavailable as err:
+        print(f"error: {err}", file=sys.stderr)
 
 
 def _train_one(config: Config, store: RunStore, cache: PretrainedCache, run: RunState, progress: ExperimentProgress) -> None:

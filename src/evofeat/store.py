@@ -48,7 +48,9 @@ def run_name(config: Config) -> str:
 
 
 def save_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+    """Written beside `path` under a name of this process's own (two experiment processes may
+    save the same pre-training at once) and renamed into place."""
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     with open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
         fh.flush()

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from evofeat.config import FeaturesSection
 from evofeat.errors import EvofeatError
@@ -41,6 +42,10 @@ class FeatureLearning:
     """Extractor + buffer + the schedule by which they learn."""
 
     def __init__(self, condition: str, settings: FeaturesSection, obs_dim: int, act_dim: int, seed: int) -> None:
+        # torch's float reductions give other last bits with other thread counts, so the count is a
+        # setting rather than the machine's cores; one thread is also the fastest at these sizes
+        # (with 2 threads on 2 busy cores an update took 30 to 200 times longer).
+        torch.set_num_threads(settings.threads)
         self.settings = settings
         self.seed = seed
         self.continual = condition.endswith("*")

@@ -165,3 +165,30 @@ def test_numbers_do_not_depend_on_the_torch_threads_the_process_started_with(tmp
         torch.set_num_threads(threads)
         runs.append(compared(run(tmp_path, f"t{threads}", config)[0]))
     np.testing.assert_equal(runs[0], runs[1])
+
+
+def test_a_pre_training_stopped_mid_way_resumes_from_its_last_epoch_with_the_same_numbers(tmp_path, tiny_config):
+    config = tiny_config(run__condition="StS*", run__pretrain_checkpoint_s=0, **{**FEATURES, "features__pretrain_epochs": 5})
+    straight, _, _ = run(tmp_path, "straight", config)
+
+    stopped = RunStore.create(tmp_path / "stopped", config.resolved())
+    phases = []
+
+    def stop_at_epoch_3(name, text, done, total):
+        phases.append((name, done))
+        if (name, done) == ("pretraining", 3):
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        Trainer(config, stopped).run(None, stop_at_epoch_3)
+    assert ("dataset", 30) in phases and "epoch 3/5" not in str(phases)
+    assert int(load_npz(stopped.checkpoint_path)["pretraining/epoch"]) == 2  # checkpointed after epoch 2
+
+    resumed_phases = []
+    Trainer(config, RunStore.open(stopped.path)).run(None, lambda name, text, done, total: resumed_phases.append((name, done)))
+    assert resumed_phases == [("pretraining", 3), ("pretraining", 4), ("pretraining", 5)], "no new dataset, no epoch again"
+    np.testing.assert_equal(compared(stopped), compared(straight))
+    a, b = load_npz(straight.checkpoint_path), load_npz(stopped.checkpoint_path)
+    assert a.keys() == b.keys()
+    for key in a.keys() - {"trainer/wall_time"}:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)

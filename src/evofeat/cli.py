@@ -90,13 +90,14 @@ def train_loop(trainer: Trainer, store: RunStore, cache: PretrainedCache | None 
         )
     try:
         with TrainingProgress(console, c.run.steps, trainer.steps) as progress:
-            trainer.run(progress)
+            trainer.run(progress, progress.phase)
     except KeyboardInterrupt as stop:
-        where = (
-            f"after generation {trainer.es.generation}; continue with"
-            if store.has_checkpoint()
-            else "before the first checkpoint; start it again from the beginning with"
-        )
+        if not store.has_checkpoint():
+            where = "before the first checkpoint; start it again from the beginning with"
+        elif not trainer.pretrained:
+            where = "during pre-training; go on from its last checkpoint (at most run.pretrain_checkpoint_s old) with"
+        else:
+            where = f"after generation {trainer.es.generation}; continue with"
         err_console.print(f"{stop_reason(stop)} {where} `evofeat resume {store.path}`", highlight=False)
         raise typer.Exit(exit_status(stop)) from None
     except WorkersUnavailable as err:

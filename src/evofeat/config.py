@@ -37,6 +37,7 @@ class RunSection(_Section):
     steps: int = Field(50_000_000, gt=0, description="budget of environment steps, all purposes")
     out: str = "runs"
     trace: bool = Field(False, description="write each generation's episode seeds and returns to RUN/trace/")
+    pretrain_checkpoint_s: float = Field(60.0, ge=0, description="checkpoint a pre-training at most this often")
 
     @field_validator("env")
     @classmethod

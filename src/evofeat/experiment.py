@@ -307,7 +307,7 @@ class ExperimentProgress:
         failed = f" ({self.failed_runs} failed)" if self.failed_runs else ""
         return (
             f"runs {self.done_runs}/{self.total_runs}{failed}  steps {self.steps_done:,}/{self.total_steps:,}  "
-            f"left {_duration(left)}  {detail}"
+            f"{rate:,.0f} steps/s  left {_duration(left)}  {detail}"
         )
 
     def __enter__(self) -> ExperimentProgress:

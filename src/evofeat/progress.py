@@ -25,6 +25,8 @@ class TrainingProgress:
         self._start = time.perf_counter()
         self._last_log = -float("inf")
         self._progress: Progress | None = None
+        self._phases: dict[str, Any] = {}  # phase name -> its bar
+        self._phase_start: dict[str, float] = {}
         if console.is_terminal:
             self._progress = Progress(
                 TextColumn("{task.description}"),
@@ -45,8 +47,25 @@ class TrainingProgress:
             f"gen {int(row['generation']):5d}  steps {int(row['steps']):,}/{self.budget:,}  "
             f"best {row['best_post_fitness']:9.2f}  gen-post {row['gen_post_fitness']:9.2f}  "
             + ("" if math.isnan(mse) else f"mse {mse:.4f}  ")
+            + (f"train {row['feature_train_time']:.1f}s  " if row.get("feature_train_time", 0) > 0 else "")
             + f"{rate:,.0f} steps/s"
         )
+
+    def phase(self, name: str, text: str, done: int, total: int) -> None:
+        """A phase before the first generation (Trainer.run's on_phase): a bar of its own on a
+        terminal, a plain line with the time left every few seconds in a log."""
+        if self._progress is not None:
+            if name not in self._phases:
+                self._phases[name] = self._progress.add_task(text, total=total)
+            self._progress.update(self._phases[name], description=text, completed=done, total=total)
+            return
+        started = self._phase_start.setdefault(name, time.perf_counter())
+        now = time.perf_counter()
+        if now - self._last_log >= self.log_every_s or done >= total:
+            self._last_log = now
+            rate = done / (now - started) if now > started else 0.0
+            left = f"  left {(total - done) / rate:,.0f} s" if 0 < done < total and rate > 0 else ""
+            self.console.print(text + left, highlight=False)
 
     def __enter__(self) -> TrainingProgress:
         if self._progress is not None:

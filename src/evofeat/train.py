@@ -36,6 +36,8 @@ from evofeat.seeding import Purpose, episode_seeds, stream
 from evofeat.store import RunStore, run_name
 
 GenerationCallback = Callable[[dict[str, Any]], None]
+PhaseCallback = Callable[[str, str, int, int], None]
+DATASET_PIECES = 20  # the random dataset runs in this many backend calls, for its progress
 Norm = tuple[np.ndarray, np.ndarray] | tuple[None, None]
 FEATURE_COLUMNS = ("feature_mse_policy", "feature_mse_buffer", "feature_train_time")
 
@@ -112,9 +114,10 @@ def budget_note(config: Config) -> str:
 
 
 def run_settings(config: Config) -> dict[str, Any]:
-    """The settings a run's numbers depend on: all but [parallel], where the run is, its budget and
-    whether it writes traces. A checkpoint records them; a resume under others is refused."""
-    return config.model_dump(exclude={"parallel": True, "run": {"out", "steps", "trace"}})
+    """The settings a run's numbers depend on: all but [parallel], where the run is, its budget,
+    whether it writes traces and how often it checkpoints a pre-training. A checkpoint records
+    them; a resume under others is refused."""
+    return config.model_dump(exclude={"parallel": True, "run": {"out", "steps", "trace", "pretrain_checkpoint_s"}})
 
 
 class Trainer:
@@ -154,6 +157,7 @@ class Trainer:
         self.counters = {"steps_es": 0, "steps_post": 0, "steps_features": 0, "wall_time": 0.0}
         self.best_post_fitness = -np.inf
         self.pretrained = self.features is None
+        self._pretraining: tuple[int, int] | None = None  # (epochs, updates) of an unfinished pre-training
         self._backend = backend
         self._cache = pretrained
         if store.has_checkpoint():
@@ -184,6 +188,8 @@ class Trainer:
         }
         if self.features is not None:
             state.update(self.features.state_dict())
+        if self._pretraining is not None:
+            state["pretraining"] = {"epoch": np.array(self._pretraining[0]), "updates": np.array(self._pretraining[1])}
         return state
 
     def _load(self, state: dict[str, dict[str, np.ndarray]]) -> None:
@@ -202,12 +208,18 @@ class Trainer:
         self.best_post_fitness = float(trainer["best_post_fitness"])
         if self.features is not None:
             self.features.load_state_dict(state)
-            self.pretrained = True
+            if "pretraining" in state:
+                self._pretraining = (int(state["pretraining"]["epoch"]), int(state["pretraining"]["updates"]))
+            else:
+                self.pretrained = True
         self.store.truncate_metrics(self.es.generation)
 
     # -- the loop ----------------------------------------------------------------------------
 
-    def run(self, on_generation: GenerationCallback | None = None) -> None:
+    def run(self, on_generation: GenerationCallback | None = None, on_phase: PhaseCallback | None = None) -> None:
+        """Train to the budget. `on_generation(row)` follows each generation; `on_phase(phase,
+        text, done, total)` reports the random dataset ('dataset', episodes) and pre-training
+        ('pretraining', epochs) while they run."""
         parallel = self.config.parallel
         backend = self._backend or make_backend(
             parallel.backend,
@@ -218,7 +230,7 @@ class Trainer:
         )
         try:
             if not self.pretrained:
-                self.pretrain(backend)
+                self.pretrain(backend, on_phase or (lambda *args: None))
             sampled = None
             while not self.finished:
                 row, sampled = self.generation(backend, sampled)
@@ -228,25 +240,66 @@ class Trainer:
             if self._backend is None:
                 backend.close()
 
-    def pretrain(self, backend: Backend) -> None:
+    def pretrain(self, backend: Backend, on_phase: PhaseCallback) -> None:
         """Random-action dataset and pre-training of the extractor, or their result from the cache;
-        checkpointed as generation 0."""
-        started = time.perf_counter()
+        checkpointed as generation 0. A long pre-training is also checkpointed at the end of an
+        epoch every run.pretrain_checkpoint_s, and resumes from there with the same numbers."""
+        mark = time.perf_counter()
         key = pretraining_key(self.config)
-        cached = self._cache.load(*key) if self._cache is not None else None
-        if cached is not None:
-            self.features.load_state_dict(cached.state)
-            steps = cached.steps
-        else:
-            data = backend.evaluate(self.features.random_batch())
-            steps = int(data.steps.sum())
-            self.features.pretrain(data.trajectories)
-            if self._cache is not None:
-                self._cache.save(*key, Pretrained(self.features.state_dict(), steps))
-        self.counters["steps_features"] += steps
+        if self._pretraining is None:
+            cached = self._cache.load(*key) if self._cache is not None else None
+            if cached is not None:
+                self.features.load_state_dict(cached.state)
+                self.counters["steps_features"] += cached.steps
+                self._end_pretraining(mark)
+                return
+            data = self._random_dataset(backend, on_phase)
+            self.counters["steps_features"] += int(data.steps.sum())
+            self.features.fill(data.trajectories)
+            self._pretraining = (0, 0)
+        f = self.config.features
+        caps = f" (at most {f.pretrain_max_updates:,} updates)" if f.pretrain_max_updates else ""
+        begun, first_updates = time.perf_counter(), self._pretraining[1]
+        last_checkpoint = begun
+
+        def epoch_done(epoch: int, updates: int, loss: float) -> None:
+            nonlocal mark, last_checkpoint
+            self._pretraining = (epoch, updates)
+            rate = (updates - first_updates) / max(time.perf_counter() - begun, 1e-9)
+            on_phase(
+                "pretraining",
+                f"pre-training epoch {epoch}/{f.pretrain_epochs}{caps}  updates {updates:,}  loss {loss:.4f}  {rate:,.0f} updates/s",
+                epoch,
+                f.pretrain_epochs,
+            )
+            now = time.perf_counter()
+            if now - last_checkpoint >= self.config.run.pretrain_checkpoint_s:
+                self.counters["wall_time"] += now - mark
+                mark = last_checkpoint = now
+                self.store.save_checkpoint(self.state_dict())
+
+        self.features.pretrain(*self._pretraining, on_epoch=epoch_done)
+        if self._cache is not None:  # only whole pre-trainings; the steps so far are the dataset's
+            self._cache.save(*key, Pretrained(self.features.state_dict(), int(self.counters["steps_features"])))
+        self._end_pretraining(mark)
+
+    def _random_dataset(self, backend: Backend, on_phase: PhaseCallback) -> EpisodeResults:
+        """The random-action episodes, in pieces so their progress shows (each depends on its seed
+        alone, so the pieces give the numbers of one call)."""
+        batch = self.features.random_batch()
+        parts, done = [], 0
+        on_phase("dataset", f"random-action episodes 0/{len(batch):,}", 0, len(batch))
+        for piece in batch.split(DATASET_PIECES):
+            parts.append(backend.evaluate(piece))
+            done += len(piece)
+            on_phase("dataset", f"random-action episodes {done:,}/{len(batch):,}", done, len(batch))
+        return EpisodeResults.concatenate(parts)
+
+    def _end_pretraining(self, mark: float) -> None:
         self._restart_statistics()
         self.pretrained = True
-        self.counters["wall_time"] += time.perf_counter() - started
+        self._pretraining = None
+        self.counters["wall_time"] += time.perf_counter() - mark
         self.store.save_checkpoint(self.state_dict())
 
     def generation(self, backend: Backend, sampled: Sampled | None = None) -> tuple[dict[str, Any], Sampled | None]:

@@ -7,6 +7,7 @@ training is reproducible and resumable without torch's global RNG.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,6 +18,7 @@ from evofeat.features.buffer import EpisodeBuffer
 from evofeat.features.models import AutoEncoder, AutoEncoderForwardModel, SequenceToSequence
 from evofeat.nets.feature_kernels import ExtractorWeights
 
+EpochCallback = Callable[[int, int, float], None]
 STD_FLOOR = 1e-2  # a sensor constant in random data (a foot never touching) must not blow up later
 EVAL_CHUNK = 4096
 
@@ -84,14 +86,31 @@ class Extractor:
     def _tensors(self, buffer: EpisodeBuffer) -> list[torch.Tensor]:
         return [torch.from_numpy(np.ascontiguousarray(a)).to(self.device) for a in self._samples(buffer)]
 
-    def fit(self, buffer: EpisodeBuffer, epochs: int, max_updates: int | None, rng: np.random.Generator) -> int:
-        """Train; returns the number of minibatch updates made."""
+    def fit(
+        self,
+        buffer: EpisodeBuffer,
+        epochs: int,
+        max_updates: int | None,
+        rng: np.random.Generator,
+        start_epoch: int = 0,
+        updates_done: int = 0,
+        on_epoch: EpochCallback | None = None,
+    ) -> int:
+        """Train epochs start_epoch..epochs-1; returns the minibatch updates made, `updates_done`
+        included. A pre-training resumed at `start_epoch` first draws the permutations of the
+        epochs already done, so its minibatches are those of one that never stopped.
+        `on_epoch(epochs done, updates, mean loss of the epoch)` follows each epoch."""
         data = self._tensors(buffer)
         n, size = data[0].shape[0], self._minibatch()
-        updates = 0
+        for _ in range(start_epoch):
+            rng.permutation(n)
+        updates = updates_done
         self.model.train()
-        for _ in range(epochs):
+        for epoch in range(start_epoch, epochs):
+            if max_updates is not None and updates >= max_updates:
+                break
             order = torch.from_numpy(rng.permutation(n)).to(self.device)
+            total, count = 0.0, 0
             for start in range(0, n, size):
                 if max_updates is not None and updates >= max_updates:
                     break
@@ -101,6 +120,10 @@ class Extractor:
                 loss.backward()
                 self.optimizer.step()
                 updates += 1
+                if on_epoch is not None:
+                    total, count = total + float(loss.detach()), count + 1
+            if on_epoch is not None:
+                on_epoch(epoch + 1, updates, total / count if count else float("nan"))
         if updates:
             self.version += 1
             self._exported = None

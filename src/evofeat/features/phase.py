@@ -24,7 +24,7 @@ import torch
 from evofeat.config import FeaturesSection
 from evofeat.errors import EvofeatError
 from evofeat.features.buffer import EpisodeBuffer
-from evofeat.features.extractors import EXTRACTORS, ExtractorSettings
+from evofeat.features.extractors import EXTRACTORS, EpochCallback, ExtractorSettings
 from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
 from evofeat.seeding import Purpose, episode_seeds, stream
@@ -88,13 +88,18 @@ class FeatureLearning:
             record=True,
         )
 
-    def pretrain(self, trajectories: list[Trajectory]) -> float:
-        """Fill the buffer with the random dataset, fix its capacity and standardisation, train."""
+    def fill(self, trajectories: list[Trajectory]) -> None:
+        """Fill the buffer with the random dataset and fix its capacity and standardisation."""
         for obs, actions in trajectories:
             self.buffer.add(obs, actions)
         self.buffer.freeze_capacity()
         self.extractor.set_standardization(self.buffer.all_observations())
-        return self._train(self.settings.pretrain_epochs, self.settings.pretrain_max_updates, generation=0)
+
+    def pretrain(self, start_epoch: int = 0, updates_done: int = 0, on_epoch: EpochCallback | None = None) -> int:
+        """Pre-train on the filled buffer, from `start_epoch` when resumed; returns the updates."""
+        s = self.settings
+        rng = stream(self.seed, Purpose.FEATURE_TRAINING, 0)
+        return self.extractor.fit(self.buffer, s.pretrain_epochs, s.pretrain_max_updates, rng, start_epoch, updates_done, on_epoch)
 
     # -- every generation ------------------------------------------------------------------------
 

@@ -201,3 +201,29 @@ def test_runs_at_once_give_the_numbers_of_the_sequential_experiment(tmp_path):
     assert len(names) == 4
     for name in names:
         np.testing.assert_equal(comparable(tmp_path / "two" / name), comparable(tmp_path / "one" / name), err_msg=name)
+
+
+def test_plan_and_dry_run_estimate_without_writing_anything(tmp_path):
+    from evofeat.config import load_config
+    from evofeat.plan import estimate
+
+    config = load_config(None, {("run", "condition"): "StS*", ("run", "steps"): 5000, ("es", "sample_size"): 3,
+                                ("eval", "max_steps"): 40, ("eval", "post_episodes"): 2,
+                                ("features", "random_episodes"): 50, ("features", "pretrain_epochs"): 4,
+                                ("features", "continual_epochs"): 2, ("parallel", "workers"): 2})
+    e = estimate(config, calibration_s=0.2)
+    assert 0 < e.dataset_steps <= 50 * 40 and 0 < e.episode_steps <= 40
+    per_epoch = -(-e.dataset_steps // 50)  # StS: one window per transition, minibatches of 50
+    assert (e.pretrain_updates, e.continual_updates) == (4 * per_epoch, 2 * per_epoch)
+    assert e.generations == -(-(5000 - e.dataset_steps) // e.generation_steps)
+    assert e.wall_s > 0 and e.ms_per_update > 0 and e.ms_per_step > 0
+
+    shown = evofeat("plan", "--condition", "StS*", "--steps", 5000, "--set", "features.random_episodes=50", "--workers", 2)
+    assert shown.returncode == 0, shown.stderr
+    assert "estimated wall time" in shown.stdout and "pre-training updates" in shown.stdout
+    grid = tmp_path / "grid.toml"
+    grid.write_text(GRID.replace('"1-4"', '"1-3"'))
+    dry = evofeat("experiment", grid, "--out", tmp_path / "exp", "--dry-run")
+    assert dry.returncode == 0, dry.stderr
+    assert "each of 3 seeds" in dry.stdout and "grid of 3 runs" in dry.stdout and "core-hours" in dry.stdout
+    assert not (tmp_path / "exp").exists()

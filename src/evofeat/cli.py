@@ -160,6 +160,30 @@ def train(
 
 
 @app.command()
+def plan(
+    preset: Annotated[Optional[str], typer.Argument(help="TOML config or shipped preset")] = None,
+    env: Annotated[Optional[str], typer.Option(help="short name (see `evofeat envs`) or gymnasium id")] = None,
+    condition: Annotated[Optional[str], typer.Option(help="EtE, AE, AE-FM, StS, FStS (with * for continuous training)")] = None,
+    steps: Annotated[Optional[int], typer.Option(help="budget of environment steps")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="section.key=value, applied last; repeatable")] = None,
+    workers: WorkersOpt = None,
+) -> None:
+    """What a run would cost: steps by purpose, generations, extractor updates and wall time,
+    from a few seconds of measurement on this machine. Nothing is written.
+
+    Example: evofeat plan presets/paper/walker2d.toml --condition 'StS*'
+    """
+    from evofeat.plan import describe, estimate
+
+    flags = {("run", k): v for k, v in dict(env=env, condition=condition, steps=steps).items() if v is not None}
+    flags.update(parallel_overrides(None, workers))
+    config = load_config(preset, flags, set_ or []).resolved()
+    check_runnable(config)
+    for line in describe(estimate(config), f"{config.run.env} {config.run.condition}"):
+        console.print(line, highlight=False)
+
+
+@app.command()
 def resume(
     run_dir: Annotated[Path, typer.Argument(help="run directory to continue")],
     steps: Annotated[Optional[int], typer.Option(help="new step budget (default: the run's own)")] = None,
@@ -278,10 +302,13 @@ def experiment(
     workers_per_run: Annotated[
         Optional[int], typer.Option(min=1, help="workers of each run (default: --workers, or the cores / --parallel-runs)")
     ] = None,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="print what the grid would cost and stop")] = False,
 ) -> None:
     """Run every env × condition × seed of the grid; started again, it skips finished runs and resumes the others."""
     if parallel_runs > 1 or workers_per_run is not None:
         workers = workers_per_run or workers or max(1, (os.cpu_count() or 1) // parallel_runs)
+    if dry_run:
+        return grid_cost(file, conditions, seeds, parallel_overrides(backend, workers, ray_address), set_ or [], parallel_runs)
     plan = plan_experiment(file, out, conditions, seeds, parallel_overrides(backend, workers, ray_address), set_ or [])
     grid = plan.grid
     console.print(
@@ -309,6 +336,31 @@ def experiment(
     if failed:
         err_console.print(f"{len(failed)} run(s) failed: {', '.join(r.path.name for r in failed)} (their error.txt says why)")
         raise typer.Exit(1)
+
+
+def grid_cost(file: str, conditions: str | None, seeds: str | None, overrides: dict, sets: list[str], at_once: int) -> None:
+    """experiment --dry-run: one estimate per env × condition (seeds cost alike), summed."""
+    from evofeat.experiment import load_experiment
+    from evofeat.plan import describe, estimate
+
+    base, grid = load_experiment(file, conditions, seeds, overrides, sets)
+    total_s = core_hours = 0.0
+    for env in grid.envs:
+        for condition in grid.conditions:
+            data = base.model_dump()
+            data["run"].update(env=env, condition=condition, seed=grid.seeds[0])
+            config = load_config(None, {(s, k): v for s, sec in data.items() for k, v in sec.items()}).resolved()
+            check_runnable(config)
+            cost = estimate(config)
+            for line in describe(cost, f"{env} {condition} (each of {len(grid.seeds)} seeds)"):
+                console.print(line, highlight=False)
+            total_s += cost.wall_s * len(grid.seeds)
+            core_hours += cost.core_hours * len(grid.seeds)
+    console.print(
+        f"grid of {len(grid)} runs: about {total_s / 3600 / at_once:,.1f} h with {at_once} run(s) at once, "
+        f"{core_hours:,.1f} core-hours",
+        highlight=False,
+    )
 
 
 @app.command()

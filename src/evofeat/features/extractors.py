@@ -7,6 +7,7 @@ training is reproducible and resumable without torch's global RNG.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -85,6 +86,10 @@ class Extractor:
 
     def _tensors(self, buffer: EpisodeBuffer) -> list[torch.Tensor]:
         return [torch.from_numpy(np.ascontiguousarray(a)).to(self.device) for a in self._samples(buffer)]
+
+    def updates_per_epoch(self, buffer: EpisodeBuffer, scale: float = 1.0) -> int:
+        """Minibatch updates in one epoch over `buffer`, or over `scale` times its samples."""
+        return math.ceil(len(self._samples(buffer)[0]) * scale / self._minibatch())
 
     def fit(
         self,

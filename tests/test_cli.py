@@ -130,3 +130,20 @@ def test_replay_writes_an_animation_and_refuses_bad_input(tmp_path):
     assert played.stdout.count("episode ") == 2 and (tmp_path / "car.gif").stat().st_size > 0
     (run / "best.npz").unlink()
     assert_one_line_error(evofeat("replay", run), "no best agent yet")
+
+
+def test_version_and_the_records_of_who_trained_a_run(tmp_path):
+    import json
+
+    from evofeat import __version__
+
+    shown = evofeat("--version")
+    assert shown.returncode == 0 and shown.stdout.strip() == f"evofeat {__version__}"
+    assert evofeat("train", "--steps", 100, "--out", tmp_path, *TINY).returncode == 0
+    run = tmp_path / "walker2d-EtE-s1"
+    assert evofeat("resume", run, "--steps", 400, "--backend", "serial").returncode == 0
+    records = [json.loads(line) for line in (run / "records.jsonl").read_text().splitlines()]
+    assert [r["action"] for r in records] == ["train", "resume"]
+    for r in records:
+        assert r["evofeat"] == __version__ and r["torch"] and r["pybullet"] and r["numpy"] and r["host"]
+        assert "--steps" in r["command"]

@@ -18,6 +18,7 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
+from evofeat import __version__
 from evofeat.agent import Agent
 from evofeat.config import Config, load_config
 from evofeat.envs import ENVIRONMENTS
@@ -33,6 +34,7 @@ from evofeat.experiment import (
 )
 from evofeat.features.phase import PretrainedCache
 from evofeat.progress import TrainingProgress
+from evofeat.records import record
 from evofeat.rollout import make_backend
 from evofeat.rollout.backends import WorkersUnavailable
 from evofeat.seeding import Purpose, episode_seeds
@@ -55,6 +57,21 @@ BackendOpt = Annotated[Optional[str], typer.Option("--backend", help="serial | p
 RayAddressOpt = Annotated[
     Optional[str], typer.Option("--ray-address", help="ray: cluster to join ('auto': the one this machine is in)")
 ]
+
+
+def show_version(value: bool) -> None:
+    if value:
+        console.print(f"evofeat {__version__}", highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: Annotated[
+        bool, typer.Option("--version", callback=show_version, is_eager=True, help="print the version and exit")
+    ] = False,
+) -> None:
+    """Evolution strategies for robot control with self-supervised feature extractors."""
 
 
 def fail(message: str) -> None:
@@ -156,6 +173,7 @@ def train(
     store = RunStore.create(Path(config.run.out) / run_name(config), config)
     cache = PretrainedCache(pretrained) if pretrained is not None else None
     with store.lock():
+        record(store.path, "train")
         train_loop(Trainer(config, store, pretrained=cache), store, cache)
 
 
@@ -208,6 +226,7 @@ def resume(
         if trainer.finished:
             console.print(f"{run_dir} already finished: {trainer.steps:,} of {config.run.steps:,} steps (raise --steps to go on)")
             return
+        record(store.path, "resume")
         train_loop(trainer, store)
 
 

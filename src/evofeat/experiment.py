@@ -35,6 +35,7 @@ from evofeat.config import CONDITIONS, Config, build_config, load_config, read_t
 from evofeat.envs import resolve_env_id
 from evofeat.errors import EvofeatError
 from evofeat.features.phase import PretrainedCache, differences, uses_extractor
+from evofeat.records import record
 from evofeat.rollout.backends import WorkersUnavailable
 from evofeat.runlock import holder
 from evofeat.store import RunExists, RunStore, run_name
@@ -421,6 +422,7 @@ def _take_runs(plan: Plan) -> None:
 def _train_one(config: Config, store: RunStore, cache: PretrainedCache, run: RunState, progress: ExperimentProgress) -> None:
     error_file = store.path / ERROR_FILE
     error_file.unlink(missing_ok=True)
+    record(store.path, "experiment")
     progress.start(run)
     error = None
     try:

@@ -87,13 +87,14 @@ def env_dims(env_id: str) -> tuple[int, int]:
         env.close()
 
 
-def check_runnable(config: Config) -> None:
+def check_runnable(config: Config) -> tuple[int, int]:
     """What can fail before the first episode, checked before a run directory is written: the
-    environment's spaces and the extractor's device."""
-    env_dims(config.env_id)
+    environment's spaces and the extractor's device. Returns the observation and action sizes."""
+    dims = env_dims(config.env_id)
     device = config.features.device
     if uses_extractor(config.run.condition) and device.startswith("cuda") and not torch.cuda.is_available():
         raise EvofeatError(f"features.device = {device!r} but this machine has no CUDA device: use cpu")
+    return dims
 
 
 def generation_steps_bound(config: Config) -> int:
@@ -129,8 +130,7 @@ class Trainer:
         self.config = config.resolved()
         self.store = store
         c = self.config
-        check_runnable(c)
-        obs_dim, act_dim = env_dims(c.env_id)
+        obs_dim, act_dim = check_runnable(c)
         self.features = (
             FeatureLearning(c.run.condition, c.features, obs_dim, act_dim, c.run.seed)
             if uses_extractor(c.run.condition)

@@ -147,3 +147,18 @@ def test_version_and_the_records_of_who_trained_a_run(tmp_path):
     for r in records:
         assert r["evofeat"] == __version__ and r["torch"] and r["pybullet"] and r["numpy"] and r["host"]
         assert "--steps" in r["command"]
+
+
+def test_an_environment_of_your_own_by_module_and_id_on_every_worker(tmp_path):
+    """tests/reach_env.py registers Reach-v0 when imported; the driver and each spawned worker import
+    it from the name alone."""
+    here = Path(__file__).parent
+    result = evofeat(
+        "train", "--env", "reach_env:Reach-v0", "--condition", "AE*", "--steps", 3000, "--out", tmp_path,
+        "--set", "features.random_episodes=20", "--set", "features.pretrain_epochs=2", "--set", "es.sample_size=3",
+        "--backend", "processes", "--workers", 2, cwd=here,
+    )
+    assert result.returncode == 0, result.stderr
+    rows = RunStore(tmp_path / "reach_env_Reach-v0-AE-star-s1").read_metrics()
+    assert rows and rows[-1]["steps"] >= 3000 and all(r["best_post_fitness"] <= 0 for r in rows)
+    assert_one_line_error(evofeat("train", "--env", "no_such_module:X-v0", "--out", tmp_path), "no_such_module")

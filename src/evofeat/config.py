@@ -150,7 +150,7 @@ class Config(_Section):
         """Fill what defaults to 'automatic' so config.toml says exactly what ran."""
         out = self.model_copy(deep=True)
         if out.eval.max_steps is None:
-            steps = gymnasium.spec(self.env_id).max_episode_steps
+            steps = gymnasium.spec(self.env_id.rpartition(":")[2]).max_episode_steps  # module:id -> id
             out.eval.max_steps = int(steps) if steps else 1000
         if out.parallel.workers is None:
             out.parallel.workers = os.cpu_count() or 1

@@ -42,7 +42,7 @@ class RunExists(EvofeatError):
 
 
 def run_name(config: Config) -> str:
-    env = config.run.env.replace("/", "_")
+    env = config.run.env.replace("/", "_").replace(":", "_")  # module:id envs too
     condition = config.run.condition.replace("*", "-star")
     return f"{env}-{condition}-s{config.run.seed}"
 

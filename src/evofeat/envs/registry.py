@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import importlib
+
 import gymnasium
 
 
@@ -59,10 +61,20 @@ def register_all() -> None:
 
 
 def resolve_env_id(name: str) -> str:
-    """A short name or any registered gymnasium id -> gymnasium id; ValueError naming what exists."""
+    """A short name, a registered gymnasium id or `module:id` (the module registers the id) ->
+    the id to make; ValueError naming what exists."""
     if name in ENVIRONMENTS:
         return ENVIRONMENTS[name].env_id
     if name in gymnasium.registry:
+        return name
+    module, colon, env_id = name.partition(":")
+    if colon:  # gymnasium's module:id: importing the module registers the id (workers import it too)
+        try:
+            importlib.import_module(module)
+        except ImportError as err:
+            raise ValueError(f"cannot import {module!r} for environment {name!r}: {err}") from None
+        if env_id not in gymnasium.registry:
+            raise ValueError(f"importing {module!r} did not register {env_id!r} (environment {name!r})")
         return name
     raise ValueError(
         f"unknown environment {name!r}: use a short name ({', '.join(ENVIRONMENTS)}) "

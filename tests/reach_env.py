@@ -1,0 +1,26 @@
+"""A tiny environment of a user's own, named on the command line as reach_env:Reach-v0."""
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+
+class Reach(gymnasium.Env):
+    """A point on a line that should move to 1: reward -|x - 1| per step."""
+
+    def __init__(self):
+        self.observation_space = spaces.Box(-10, 10, (2,), dtype=np.float64)
+        self.action_space = spaces.Box(-1, 1, (1,), dtype=np.float64)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x, self.t = float(self.np_random.uniform(-1, 1)), 0
+        return np.array([self.x, 0.0]), {}
+
+    def step(self, action):
+        self.x += 0.1 * float(action[0])
+        self.t += 1
+        return np.array([self.x, self.t / 50]), -abs(self.x - 1), False, self.t >= 50, {}
+
+
+gymnasium.register("Reach-v0", entry_point=Reach, max_episode_steps=50)

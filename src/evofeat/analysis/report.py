@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from evofeat.analysis.figures import Band, draw_curves, draw_mse
-from evofeat.analysis.statistics import Comparison, bootstrap_mean_band, compare, step_curve
+from evofeat.analysis.statistics import Comparison, bootstrap_mean_band, compare, smallest_p, step_curve
 from evofeat.config import CONDITIONS
 from evofeat.errors import EvofeatError
 from evofeat.experiment import RunState, read_runs
@@ -176,13 +176,44 @@ def _env_section(env: EnvReport, image: Callable[[str], str]) -> list[str]:
         header = ["A", "B", "median A", "median B", "U", "p", "Cliff's δ", "n A", "n B", f"p < {ALPHA}", "in the paper"]
         lines += ["### Mann–Whitney U tests on final performance", ""]
         lines += _table(header, [_comparison_row(a, b, s) for a, b, s in env.comparisons])
+        lines += _reachability([s for _, _, s in env.comparisons])
     if env.mse:
         lines += ["### Feature extractor MSE", "", f"![extractor MSE, {env.env}]({image(mse_file(env.env))})", ""]
         lines += _table(
             ["condition", *(f"median at {stage}" for stage in STAGES)],
             [[c, *(_median(v) for v in values)] for c, values in env.mse.items()],
         )
+        tests = _mse_tests(env.mse)
+        if tests:
+            lines += ["Mann–Whitney U tests on `feature_mse_policy`, each extractor without against with `*`:", ""]
+            lines += _table(
+                ["A", "B", "stage", "median A", "median B", "U", "p", "Cliff's δ", "n A", "n B"],
+                [[a, b, stage, f"{s.median_a:.4g}", f"{s.median_b:.4g}", f"{s.u:g}", f"{s.p:.3g}",
+                  f"{s.cliffs_delta:+.2f}", str(s.n_a), str(s.n_b)] for a, b, stage, s in tests],
+            )
+            lines += _reachability([s for *_, s in tests])
     return lines
+
+
+def _mse_tests(mse: dict[str, list[np.ndarray]]) -> list[tuple[str, str, str, Comparison]]:
+    """X against X* at every stage but the start (where both have the same pre-trained extractor)."""
+    tests = []
+    for kind in [c for c in mse if not c.endswith("*") and f"{c}*" in mse]:
+        for i, stage in enumerate(STAGES):
+            a, b = mse[kind][i], mse[f"{kind}*"][i]
+            a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+            if i > 0 and a.size and b.size:
+                tests.append((kind, f"{kind}*", stage, compare(a, b)))
+    return tests
+
+
+def _reachability(comparisons: list[Comparison]) -> list[str]:
+    """A note when the group sizes cannot give p < ALPHA at all, whatever the data."""
+    floors = sorted({(s.n_a, s.n_b, smallest_p(s.n_a, s.n_b)) for s in comparisons if smallest_p(s.n_a, s.n_b) >= ALPHA})
+    if not floors:
+        return []
+    sizes = ", ".join(f"{a} against {b}: {p:.3g}" for a, b, p in floors)
+    return [f"With these group sizes p < {ALPHA} cannot be reached: the smallest possible p is ({sizes}). Run more seeds.", ""]
 
 
 def markdown(report: Report, image: Callable[[str], str]) -> str:

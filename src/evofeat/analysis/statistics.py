@@ -7,6 +7,8 @@ Plain numpy/scipy on arrays: nothing here knows about run directories.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,6 +66,12 @@ class Comparison:
 
     def significant(self, alpha: float) -> bool:
         return self.p < alpha
+
+
+def smallest_p(n_a: int, n_b: int) -> float:
+    """The smallest two-sided p the exact Mann–Whitney test can give for these sample sizes (all of
+    one sample above all of the other): 2 / C(n_a + n_b, n_a). With 3 against 3 it is 0.1."""
+    return min(1.0, 2.0 / math.comb(n_a + n_b, n_a))
 
 
 def compare(a: np.ndarray, b: np.ndarray) -> Comparison:

@@ -70,6 +70,7 @@ def estimate(config: Config, calibration_s: float = CALIBRATION_S) -> Estimate:
         if features is not None:
             batch = features.random_batch()
             k = min(MEASURED_EPISODES, len(batch))
+            evaluator.run(replace(batch, params=batch.params[:1], seeds=batch.seeds[:1]))  # warm-up
             started = time.perf_counter()
             random = evaluator.run(replace(batch, params=batch.params[:k], seeds=batch.seeds[:k]))
             ms_random = 1000 * (time.perf_counter() - started) / random.steps.sum()
@@ -85,6 +86,7 @@ def estimate(config: Config, calibration_s: float = CALIBRATION_S) -> Estimate:
         else:
             seeds = episode_seeds(c.run.seed, Purpose.ES_EPISODES, 1, MEASURED_EPISODES)
             centroid = EpisodeBatch(np.broadcast_to(trainer.es.center, (len(seeds), trainer.es.center.size)), seeds)
+        evaluator.run(centroid)  # warm-up: a process's first episodes are slower
         started = time.perf_counter()
         played = evaluator.run(centroid)
         ms_step = 1000 * (time.perf_counter() - started) / played.steps.sum()

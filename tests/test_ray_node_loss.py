@@ -92,3 +92,25 @@ def test_ctrl_c_stops_a_run_waiting_for_workers_that_cannot_come(tmp_path, clust
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
     assert f"evofeat resume {run}" in err
+
+
+def test_a_grid_of_runs_at_once_on_a_cluster_losing_a_node_gives_the_sequential_numbers(tmp_path, cluster):
+    made, nodes = cluster
+    grid = tmp_path / "grid.toml"
+    grid.write_text(
+        "[run]\nsteps = 3000\n[es]\nsample_size = 3\n[eval]\nmax_steps = 40\npost_episodes = 2\n"
+        "[features]\nhidden = 8\nrandom_episodes = 20\npretrain_epochs = 2\ncontinual_epochs = 2\nreplace_fraction = 0.05\n"
+        '[experiment]\nconditions = ["EtE", "StS*"]\nseeds = "1-2"\n'
+    )
+    sequential = evofeat("experiment", grid, "--out", tmp_path / "seq", "--backend", "processes", "--workers", 2)
+    assert sequential.returncode == 0, sequential.stderr
+    process = start(
+        "experiment", grid, "--out", tmp_path / "ray", "--parallel-runs", 2, "--workers-per-run", 1,
+        "--backend", "ray", "--ray-address", made.address,
+    )
+    wait_for(lambda: generations(tmp_path / "ray" / "walker2d-EtE-s1") >= 2 or generations(tmp_path / "ray" / "walker2d-EtE-s2") >= 2)
+    made.remove_node(nodes[0], allow_graceful=False)
+    _, err = process.communicate(timeout=300)
+    assert process.returncode == 0, err
+    for run in sorted((tmp_path / "seq").glob("walker2d-*")):
+        np.testing.assert_equal(comparable(tmp_path / "ray" / run.name), comparable(run), err_msg=run.name)

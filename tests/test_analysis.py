@@ -11,7 +11,7 @@ from evofeat.analysis.report import analyse, mse_at, paper_tested, write_report
 from evofeat.analysis.statistics import bootstrap_mean_band, compare, step_curve
 from evofeat.config import load_config
 from evofeat.errors import EvofeatError
-from evofeat.experiment import read_run
+from evofeat.runs import read_run
 from evofeat.store import METRICS_COLUMNS, RunStore, run_name
 
 # -- statistics -----------------------------------------------------------------------------------
@@ -173,3 +173,15 @@ def test_curves_against_es_steps_use_the_es_samples_steps_only(tmp_path):
     assert by_all_steps.grid[-1] == BUDGET
     with pytest.raises(EvofeatError, match="es-steps"):
         analyse(tmp_path, x="episodes")
+
+
+def test_reports_need_neither_the_trainer_nor_torch():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, evofeat.analysis.report, evofeat.runs; "
+        "assert 'torch' not in sys.modules and 'evofeat.train' not in sys.modules, sorted(sys.modules)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-2000:]

@@ -10,6 +10,8 @@ import pytest
 
 from evofeat.store import RunStore
 
+pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
+
 TINY = ["--set", "es.sample_size=3", "--set", "eval.max_steps=40", "--set", "eval.post_episodes=2", "--backend", "serial"]
 
 

@@ -11,6 +11,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
 
 EVOFEAT = Path(sys.executable).with_name("evofeat")  # the console script, as a user runs it
 COMMAND = ["train", "--env", "walker2d", "--condition", "EtE", "--steps", "30000", "--seed", "5", "--set", "run.trace=true"]

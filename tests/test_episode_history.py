@@ -16,6 +16,8 @@ import pytest
 import evofeat  # noqa: F401  (registers the environments)
 from evofeat.rollout.lockstep import EpisodeBatch, EvaluatorSpec, LockstepEvaluator, make_env, resets_fresh
 
+pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
+
 STALE_CONTACTS = Path(__file__).parent / "data" / "walker2d-stale-contacts.npz"
 
 

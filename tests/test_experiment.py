@@ -9,15 +9,8 @@ from rich.console import Console
 
 import evofeat.experiment as experiment
 from evofeat.errors import EvofeatError
-from evofeat.experiment import (
-    ExperimentProgress,
-    parse_conditions,
-    parse_seeds,
-    plan_experiment,
-    read_runs,
-    run_experiment,
-    status_table,
-)
+from evofeat.experiment import ExperimentProgress, parse_conditions, parse_seeds, plan_experiment, run_experiment
+from evofeat.runs import read_runs, status_table
 from evofeat.features.phase import FeatureLearning, PretrainedCache
 from evofeat.store import RunStore
 from evofeat.train import Trainer, pretraining_key
@@ -177,6 +170,7 @@ def test_cached_pretraining_gives_the_same_run_and_serves_the_star_twin(tmp_path
     assert pretraining_key(other.resolved()) == (name, settings)
 
 
+@pytest.mark.slow
 def test_experiment_status_report_and_train_with_pretrained_from_the_command_line(tmp_path, experiment_file):
     out = tmp_path / "exp"
     ran = evofeat("experiment", experiment_file, "--out", out, "--conditions", "StS", "--seeds", "1")
@@ -200,6 +194,7 @@ def test_experiment_status_report_and_train_with_pretrained_from_the_command_lin
     assert f"reusing the random-action dataset and pre-training in {out / 'pretrained' / 'walker2d-StS-s1'}" in alone.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "args, fragments",
     [
@@ -213,6 +208,7 @@ def test_bad_experiment_input_is_one_line_and_exit_2(tmp_path, experiment_file, 
     assert not (tmp_path / "exp").exists()
 
 
+@pytest.mark.slow
 def test_status_and_report_of_a_folder_without_runs(tmp_path):
     assert_one_line_error(evofeat("status", tmp_path), "no run directories")
     assert_one_line_error(evofeat("report", tmp_path), "no run directories")

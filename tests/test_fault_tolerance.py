@@ -14,6 +14,8 @@ from evofeat.rollout import ProcessBackend
 from evofeat.store import RunStore
 from evofeat.train import Trainer, evaluator_spec
 
+pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
+
 # Mid-run and mid-call: a tiny run's second backend call (the first generation's post-evaluation
 # with the second generation's population) hands out chunks 7 to 14.
 KILL_AT = 10

@@ -15,7 +15,7 @@ from test_training import metrics_without_time, train
 from evofeat.store import RunStore
 from evofeat.train import Trainer, evaluator_spec
 
-pytestmark = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")]
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -13,7 +13,7 @@ from evofeat.store import RunStore
 from test_cli import evofeat
 from test_run_safety import comparable, start, wait_for
 
-pytestmark = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")]
 
 TINY = ["--set", "es.sample_size=3", "--set", "eval.max_steps=40", "--set", "eval.post_episodes=2", "--seed", 4]
 BOUND_S = 5

@@ -17,6 +17,8 @@ from evofeat.store import RunStore
 
 from test_cli import TINY, assert_one_line_error, evofeat
 
+pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
+
 FEATURE_TINY = [
     *TINY, "--condition", "StS", "--set", "features.hidden=8", "--set", "features.pretrain_epochs=2",
     "--set", "features.replace_fraction=0.05",

@@ -23,20 +23,13 @@ from evofeat.agent import Agent
 from evofeat.config import Config, load_config
 from evofeat.envs import ENVIRONMENTS
 from evofeat.errors import EvofeatError
-from evofeat.experiment import (
-    ExperimentProgress,
-    plan_experiment,
-    read_runs,
-    run_at_once,
-    run_experiment,
-    status_summary,
-    status_table,
-)
+from evofeat.experiment import ExperimentProgress, plan_experiment, run_at_once, run_experiment
 from evofeat.features.phase import PretrainedCache
 from evofeat.progress import TrainingProgress
 from evofeat.records import record
 from evofeat.rollout import make_backend
-from evofeat.rollout.backends import WorkersUnavailable
+from evofeat.rollout.pool import WorkersUnavailable
+from evofeat.runs import read_runs, status_summary, status_table
 from evofeat.seeding import Purpose, episode_seeds
 from evofeat.store import RunStore, run_name
 from evofeat.signals import exit_status, stop_on_signals, stop_reason

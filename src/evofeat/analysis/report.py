@@ -21,7 +21,7 @@ from evofeat.analysis.figures import Band, draw_curves, draw_mse
 from evofeat.analysis.statistics import Comparison, bootstrap_mean_band, compare, smallest_p, step_curve
 from evofeat.config import CONDITIONS
 from evofeat.errors import EvofeatError
-from evofeat.experiment import RunState, read_runs
+from evofeat.runs import RunState, read_runs
 
 CONFIDENCE = 0.9  # the paper's band: 90% bootstrap confidence interval of the mean
 RESAMPLES = 1000

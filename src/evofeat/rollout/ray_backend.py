@@ -15,7 +15,7 @@ from dataclasses import replace
 from typing import Any
 
 from evofeat.nets.feature_kernels import ExtractorWeights
-from evofeat.rollout.backends import SINGLE_THREAD_ENV, PoolBackend, WorkerLost, WorkerPool, WorkersUnavailable
+from evofeat.rollout.pool import SINGLE_THREAD_ENV, PoolBackend, WorkerLost, WorkerPool, WorkersUnavailable
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec, LockstepEvaluator
 
 # Ray's servers listen on all interfaces unless the node address is loopback, which Ray picks only

@@ -1,0 +1,154 @@
+"""A pool of long-lived workers that the process and Ray backends share.
+
+A pool backend splits a batch into contiguous chunks and hands them to workers as they become free;
+each worker steps a chunk in lockstep. Every episode depends only on (params, seed, normalisation),
+so results do not depend on the number of workers, on which worker ran which chunk, or on whether a
+chunk had to run twice because its first worker died.
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from collections import deque
+from collections.abc import Hashable
+from typing import Any, Protocol
+
+from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
+
+# Episodes end at different times: several chunks per worker, handed out as workers become free,
+# keep the cores busy to the end of a generation. An extractor's per-step numpy work is mostly
+# call overhead shared by the chunk's episodes, so with one, chunks stay larger (~10 episodes).
+CHUNKS_PER_WORKER = 8
+CHUNKS_PER_WORKER_WITH_EXTRACTOR = 2
+
+# Lost workers tolerated per pool call, per slot: a lost node takes its workers with it, but losing
+# every worker this many times in one generation means something is wrong beyond bad luck.
+LOSSES_PER_SLOT = 3
+
+# One BLAS/OpenMP thread per worker: workers are already one per core.
+SINGLE_THREAD_ENV = {
+    name: "1"
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+}
+
+
+class Backend(Protocol):
+    workers: int
+
+    def evaluate(self, batch: EpisodeBatch) -> EpisodeResults: ...
+
+    def evaluate_many(self, batches: list[EpisodeBatch]) -> list[EpisodeResults]:
+        """Several batches in one call, so workers move from one to the next without waiting."""
+        ...
+
+    def close(self) -> None: ...
+
+
+def chunks_per_worker(batch: EpisodeBatch) -> int:
+    return CHUNKS_PER_WORKER if batch.extractor is None else CHUNKS_PER_WORKER_WITH_EXTRACTOR
+
+
+class WorkerLost(Exception):
+    """A worker vanished (process killed, node lost) and took the chunk it was running with it."""
+
+
+class WorkersUnavailable(RuntimeError):
+    """Lost workers cannot be replaced (no node left that can run one): the run must stop."""
+
+
+POLL_S = 1.0  # the longest a pool blocks in one wait, so Ctrl-C and SIGTERM are handled at once
+
+
+class WorkerPool(ABC):
+    """Slots of long-lived workers, one chunk at a time each, fed from a queue as they become free.
+
+    A worker lost mid-chunk is replaced in its slot and its chunk goes back to the front of the queue;
+    until the replacement is up, the other slots take the work (a lost node may not come back).
+    Subclasses say how to start a worker, hand it a chunk and wait; each returns a token (hashable)
+    that `_wait` reports when the worker is ready or its chunk is done.
+    """
+
+    def __init__(self, size: int) -> None:
+        if size < 1:
+            raise ValueError(f"workers must be >= 1, got {size}")
+        self.size = size
+        self.lost = 0  # workers lost over the pool's life
+        self._idle: deque[int] = deque()
+        self._starting = {self._start(slot): slot for slot in range(size)}
+
+    @abstractmethod
+    def _start(self, slot: int) -> Hashable:
+        """Start a (new) worker in `slot`; the token is ready when the worker is."""
+
+    @abstractmethod
+    def _submit(self, slot: int, chunk: EpisodeBatch) -> Hashable:
+        """Hand `chunk` to the idle worker in `slot`."""
+
+    @abstractmethod
+    def _wait(self, tokens: list[Hashable], timeout: float) -> Hashable | None:
+        """Block until one of `tokens` is ready and return it, or None after `timeout` seconds."""
+
+    def _check_stalled(self, seconds: float) -> None:
+        """Called while nothing has become ready for `seconds`: raise WorkersUnavailable if the
+        workers cannot come back. Processes always give a result or end-of-file, so by default
+        there is nothing to check."""
+
+    @abstractmethod
+    def _outcome(self, token: Hashable) -> Any:
+        """What a ready token holds; raises WorkerLost when its worker died."""
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    def run(self, chunks: list[EpisodeBatch]) -> list[EpisodeResults]:
+        """Every chunk's results, in the order of `chunks`."""
+        results: list[Any] = [None] * len(chunks)
+        queue = deque(range(len(chunks)))
+        running: dict[Hashable, tuple[int, int]] = {}  # token -> (slot, chunk index)
+        losses = 0
+        progress = time.monotonic()
+        while queue or running:
+            while queue and self._idle:
+                slot, index = self._idle.popleft(), queue.popleft()
+                running[self._submit(slot, chunks[index])] = (slot, index)
+            token = self._wait([*running, *self._starting], POLL_S)
+            if token is None:
+                self._check_stalled(time.monotonic() - progress)
+                continue
+            progress = time.monotonic()
+            slot, index = running.pop(token) if token in running else (self._starting.pop(token), None)
+            try:
+                outcome = self._outcome(token)
+            except WorkerLost as err:
+                losses += 1
+                self.lost += 1
+                if losses > LOSSES_PER_SLOT * self.size:
+                    raise RuntimeError(f"{losses} workers lost while evaluating one batch of chunks") from err
+                if index is not None:
+                    queue.appendleft(index)
+                self._starting[self._start(slot)] = slot
+                continue
+            if index is not None:
+                results[index] = outcome
+            self._idle.append(slot)
+        return results
+
+
+class PoolBackend:
+    """A backend over a WorkerPool: batches split into chunks, results put back in episode order."""
+
+    def __init__(self, pool: WorkerPool) -> None:
+        self.pool = pool
+        self.workers = pool.size
+
+    def evaluate(self, batch: EpisodeBatch) -> EpisodeResults:
+        return self.evaluate_many([batch])[0]
+
+    def evaluate_many(self, batches: list[EpisodeBatch]) -> list[EpisodeResults]:
+        split = [b.split(self.workers * chunks_per_worker(b)) for b in batches]
+        results = iter(self.pool.run([c for chunks in split for c in chunks]))
+        return [EpisodeResults.concatenate([next(results) for _ in chunks]) for chunks in split]
+
+    def close(self) -> None:
+        self.pool.close()

@@ -1,0 +1,124 @@
+"""Run directories as `status` and `report` read them: what each says about its run (config,
+metrics, last error, who trains it now), and the condition × seed status table. Reading runs needs
+neither the trainer nor torch."""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from rich import box
+from rich.table import Table
+
+from evofeat.config import CONDITIONS, Config
+from evofeat.errors import EvofeatError
+from evofeat.runlock import holder
+from evofeat.store import RunStore
+
+ERROR_FILE = "error.txt"
+
+
+@dataclass(frozen=True)
+class RunState:
+    """What a run directory says about its run; read from config.toml, metrics.csv, error.txt."""
+
+    path: Path
+    config: Config
+    metrics: list[dict[str, float]]
+    error: str | None  # last line of the traceback of the last failed attempt
+    holder: str | None = None  # 'pid 123 on host' while a process trains the run
+
+    @property
+    def steps(self) -> int:
+        return int(self.metrics[-1]["steps"]) if self.metrics else 0
+
+    @property
+    def best(self) -> float:
+        return self.metrics[-1]["best_post_fitness"] if self.metrics else math.nan
+
+    @property
+    def finished(self) -> bool:
+        return self.steps >= self.config.run.steps
+
+    @property
+    def overshoot(self) -> float:
+        """Steps past the budget, as a share of it (a run ends only after a whole generation)."""
+        return max(0.0, self.steps / self.config.run.steps - 1.0)
+
+    @property
+    def status(self) -> str:
+        if self.holder is not None:  # also a finished run that `resume --steps` is taking further
+            return "running"
+        if self.finished:
+            return "finished"
+        if self.error is not None:
+            return "failed"
+        return "unfinished" if self.metrics else "not started"
+
+
+def read_run(path: Path) -> RunState:
+    store = RunStore.open(path)
+    error_file = path / ERROR_FILE
+    error = None
+    if error_file.is_file():
+        lines = [line for line in error_file.read_text().splitlines() if line.strip()]
+        error = lines[-1] if lines else "unknown error"
+    return RunState(path, store.load_config(), store.read_metrics(), error, holder(path))
+
+
+def read_runs(folder: str | os.PathLike[str]) -> list[RunState]:
+    """Every run directory directly under `folder`, by env, condition (paper order) and seed."""
+    root = Path(folder)
+    if not root.is_dir():
+        raise EvofeatError(f"{root} is not a folder")
+    runs = [read_run(p) for p in sorted(root.iterdir()) if (p / "config.toml").is_file()]
+    if not runs:
+        raise EvofeatError(f"{root} holds no run directories (folders with a config.toml)")
+    return sorted(runs, key=lambda r: (r.config.run.env, CONDITIONS.index(r.config.run.condition), r.config.run.seed))
+
+
+# -- status ---------------------------------------------------------------------------------------
+
+
+def _compact(steps: int) -> str:
+    for unit, size in (("M", 1_000_000), ("k", 1_000)):
+        if steps >= size:
+            return f"{steps / size:.3g}{unit}"
+    return str(steps)
+
+
+MARKS = {"finished": "✓", "running": "running", "failed": "failed", "unfinished": "…", "not started": "not started"}
+OVERSHOOT_SHOWN = 0.1  # a finished run's steps past its budget are shown from this share on
+
+
+def _cell(run: RunState | None) -> str:
+    if run is None:
+        return ""
+    best = "" if math.isnan(run.best) else f"{run.best:.1f}\n"
+    over = f" +{run.overshoot:.0%}" if run.overshoot >= OVERSHOOT_SHOWN else ""
+    return f"{best}{_compact(run.steps)}/{_compact(run.config.run.steps)}{over} {MARKS[run.status]}"
+
+
+def status_table(runs: list[RunState]) -> Table:
+    """Condition × seed; each cell: best post-evaluated fitness so far, steps done / budget, and
+    ✓ (finished), … (unfinished), failed or not started."""
+    seeds = sorted({r.config.run.seed for r in runs})
+    grid: dict[tuple[str, str], dict[int, RunState]] = {}
+    for run in runs:
+        grid.setdefault((run.config.run.env, run.config.run.condition), {})[run.config.run.seed] = run
+    table = Table("env", "condition", *(f"seed {s}" for s in seeds), box=box.SIMPLE, show_lines=True)
+    for (env, condition), by_seed in grid.items():
+        table.add_row(env, condition, *(_cell(by_seed.get(s)) for s in seeds))
+    return table
+
+
+def status_summary(runs: list[RunState]) -> str:
+    counts = {status: sum(r.status == status for r in runs) for status in MARKS}
+    done = sum(min(r.steps, r.config.run.steps) for r in runs)
+    total = sum(r.config.run.steps for r in runs)
+    return (
+        f"{counts['finished']} of {len(runs)} runs finished, {counts['running']} running, {counts['unfinished']} unfinished, "
+        f"{counts['failed']} failed, {counts['not started']} not started; {done:,} of {total:,} steps"
+    )

@@ -146,7 +146,7 @@ def test_cached_pretraining_gives_the_same_run_and_serves_the_star_twin(tmp_path
     def run(name, condition, with_cache):
         config = tiny_config(run__condition=condition, **FAST_FEATURES)
         store = RunStore.create(tmp_path / name, config.resolved())
-        Trainer(config, store, pretrained=cache if with_cache else None).run()
+        Trainer(config, store, cache=cache if with_cache else None).run()
         return [{k: r[k] for k in COMPARED} for r in store.read_metrics()]
 
     run("plain", "StS", with_cache=True)  # pre-trains and fills the cache

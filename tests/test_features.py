@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from evofeat.config import FeaturesSection
 from evofeat.features import EXTRACTORS, EpisodeBuffer, ExtractorSettings
 from evofeat.nets.feature_kernels import make_kernel
 
@@ -37,7 +38,7 @@ def filled_buffer(episodes):
 
 
 def extractor(kind, seed=0, **settings):
-    ex = EXTRACTORS[kind](OBS, ACT, ExtractorSettings(hidden=16, **settings), seed=seed)
+    ex = EXTRACTORS[kind](OBS, ACT, ExtractorSettings.of(FeaturesSection(hidden=16, **settings)), seed=seed)
     ex.set_standardization(np.random.default_rng(seed).normal(0.3, 2.0, (100, OBS)))
     return ex
 

@@ -54,12 +54,12 @@ def test_resume_gives_the_same_run_as_never_stopping(tmp_path, tiny_config):
     from evofeat.train import evaluator_spec
 
     backend = SerialBackend(evaluator_spec(trainer.config))
-    trainer.generation(backend)
-    trainer.generation(backend)
+    trainer.run_generation(backend)
+    trainer.run_generation(backend)
     # a crash after the metrics row of generation 3 was written but before its checkpoint
     trainer.store.save_checkpoint(trainer.state_dict())
     saved = trainer.state_dict()
-    trainer.generation(backend)
+    trainer.run_generation(backend)
     stopped.save_checkpoint(saved)
     backend.close()
 

@@ -10,11 +10,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from evofeat.arrays import flatten, nest
 from evofeat.errors import EvofeatError
 from evofeat.nets.feature_kernels import ExtractorWeights
 from evofeat.rollout.lockstep import EpisodeBatch
 
-EXTRACTOR_PREFIX = "extractor/"
+EXTRACTOR = "extractor"  # the extractor's arrays are stored as extractor/NAME
 
 
 @dataclass
@@ -44,7 +45,7 @@ class Agent:
         if self.extractor is not None:
             arrays["extractor_kind"] = np.array(self.extractor.kind)
             arrays["extractor_version"] = np.array(self.extractor.version)
-            arrays.update({EXTRACTOR_PREFIX + k: v for k, v in self.extractor.arrays.items()})
+            arrays.update(flatten({EXTRACTOR: self.extractor.arrays}))
         return arrays
 
     @classmethod
@@ -54,7 +55,7 @@ class Agent:
             if "extractor_kind" in arrays:
                 extractor = ExtractorWeights(
                     kind=str(arrays["extractor_kind"]),
-                    arrays={k[len(EXTRACTOR_PREFIX):]: v for k, v in arrays.items() if k.startswith(EXTRACTOR_PREFIX)},
+                    arrays=nest({k: v for k, v in arrays.items() if k.startswith(f"{EXTRACTOR}/")}).get(EXTRACTOR, {}),
                     version=int(arrays["extractor_version"]),
                 )
             return cls(

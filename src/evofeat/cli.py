@@ -89,9 +89,9 @@ def train_loop(trainer: Trainer, store: RunStore, cache: PretrainedCache | None 
     if trainer.steps == 0 and c.run.steps < generation_steps_bound(c):
         console.print(budget_note(c), highlight=False)
     cached = cache.path(pretraining_key(c)[0]) if cache is not None else None
-    if not trainer.pretrained and cached is not None and cached.is_file():
+    if not trainer.features_ready and cached is not None and cached.is_file():
         console.print(f"{c.run.condition}: reusing the random-action dataset and pre-training in {cached.parent}", highlight=False)
-    elif not trainer.pretrained:
+    elif not trainer.features_ready:
         f = c.features
         console.print(
             f"{c.run.condition}: collecting {f.random_episodes:,} random-action episodes, then pre-training "
@@ -104,7 +104,7 @@ def train_loop(trainer: Trainer, store: RunStore, cache: PretrainedCache | None 
     except KeyboardInterrupt as stop:
         if not store.has_checkpoint():
             where = "before the first checkpoint; start it again from the beginning with"
-        elif not trainer.pretrained:
+        elif not trainer.features_ready:
             where = "during pre-training; go on from its last checkpoint (at most run.pretrain_checkpoint_s old) with"
         else:
             where = f"after generation {trainer.es.generation}; continue with"
@@ -167,7 +167,7 @@ def train(
     cache = PretrainedCache(pretrained) if pretrained is not None else None
     with store.lock():
         record(store.path, "train")
-        train_loop(Trainer(config, store, pretrained=cache), store, cache)
+        train_loop(Trainer(config, store, cache=cache), store, cache)
 
 
 @app.command()

@@ -1,11 +1,14 @@
 """Validated run configuration: TOML presets, `--set section.key=value` overrides, resolution.
 
-Sections and keys follow the issue tracker's contract: [run] [es] [policy] [eval] [parallel].
-Input is validated once here; the rest of evofeat trusts these models.
+Sections: [run] [env] [es] [policy] [eval] [features] [parallel] (DESIGN §8). Input is validated
+once here; the rest of evofeat trusts these models. Also here: comparing settings (`differences`,
+`fingerprint`), for the messages that refuse a run or a cache made under other ones.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import sys
 from pathlib import Path
@@ -246,3 +249,25 @@ def load_config(
             raise EvofeatError(f"[{section}] must be a table in the config file")
         data[section][name] = value
     return build_config(data)
+
+
+def fingerprint(settings: dict[str, Any]) -> str:
+    """SHA-256 of settings in a canonical JSON form: equal settings, equal fingerprints."""
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
+
+
+def differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """['features.pretrain_epochs: 5 there, 500 now', ...]: the keys of two nested settings
+    dictionaries whose values differ, for messages that say what to change."""
+    a, b = _flat(old), _flat(new)
+    return [f"{k}: {a.get(k)!r} there, {b.get(k)!r} now" for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)]
+
+
+def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out

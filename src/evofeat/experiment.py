@@ -29,10 +29,10 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 
-from evofeat.config import CONDITIONS, Config, build_config, load_config, read_toml, resolve_preset_path
+from evofeat.config import CONDITIONS, Config, build_config, differences, load_config, read_toml, resolve_preset_path
 from evofeat.envs import resolve_env_id
 from evofeat.errors import EvofeatError
-from evofeat.features.phase import PretrainedCache, differences, uses_extractor
+from evofeat.features.phase import PretrainedCache, uses_extractor
 from evofeat.records import record
 from evofeat.rollout.pool import WorkersUnavailable
 from evofeat.runs import ERROR_FILE, RunState, read_run
@@ -361,7 +361,7 @@ def _train_one(config: Config, store: RunStore, cache: PretrainedCache, run: Run
     progress.start(run)
     error = None
     try:
-        Trainer(config, store, pretrained=cache).run(progress.generation)
+        Trainer(config, store, cache=cache).run(progress.generation)
     except WorkersUnavailable:
         raise  # the next run would find no workers either
     except Exception as err:  # noqa: BLE001 - a failed run must not stop the grid

@@ -15,10 +15,12 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from evofeat.arrays import flatten, nest
 from evofeat.config import Config, build_config, read_toml
 from evofeat.errors import EvofeatError
 from evofeat.runlock import LOCK_FILE, RunHeld, RunLock
 
+FEATURE_COLUMNS = ("feature_mse_policy", "feature_mse_buffer", "feature_train_time")  # NaN without an extractor
 METRICS_COLUMNS = (
     "generation",
     "steps",
@@ -30,9 +32,7 @@ METRICS_COLUMNS = (
     "gen_best_fitness",
     "gen_mean_fitness",
     "center_norm",
-    "feature_mse_policy",
-    "feature_mse_buffer",
-    "feature_train_time",
+    *FEATURE_COLUMNS,
     "wall_time",
 )
 
@@ -66,19 +66,6 @@ def load_npz(path: Path) -> dict[str, np.ndarray]:
         raise EvofeatError(f"{path} does not exist") from None
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
         raise EvofeatError(f"{path} is corrupted or not an evofeat file ({err})") from None
-
-
-def nest(flat: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
-    """{'es/center': a} -> {'es': {'center': a}}: checkpoints are state dicts of components."""
-    out: dict[str, dict[str, np.ndarray]] = {}
-    for key, value in flat.items():
-        part, _, name = key.partition("/")
-        out.setdefault(part, {})[name] = value
-    return out
-
-
-def flatten(nested: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    return {f"{part}/{name}": np.asarray(v) for part, state in nested.items() for name, v in state.items()}
 
 
 class RunStore:

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from evofeat.agent import Agent
-from evofeat.config import Config
+from evofeat.config import Config, differences
 from evofeat.es import OpenAIES
 from evofeat.errors import EvofeatError
 from evofeat.features.phase import (
@@ -26,20 +26,18 @@ from evofeat.features.phase import (
     FeatureLearning,
     Pretrained,
     PretrainedCache,
-    differences,
     uses_extractor,
 )
 from evofeat.nets import MLPPolicy, RunningNormalizer
 from evofeat.rollout import Backend, EpisodeBatch, EpisodeResults, make_backend
 from evofeat.rollout.lockstep import EvaluatorSpec, env_dimensions, make_env
 from evofeat.seeding import Purpose, episode_seeds, stream
-from evofeat.store import RunStore, run_name
+from evofeat.store import FEATURE_COLUMNS, RunStore, run_name
 
 GenerationCallback = Callable[[dict[str, Any]], None]
 PhaseCallback = Callable[[str, str, int, int], None]
 DATASET_PIECES = 20  # the random dataset runs in this many backend calls, for its progress
 Norm = tuple[np.ndarray, np.ndarray] | tuple[None, None]
-FEATURE_COLUMNS = ("feature_mse_policy", "feature_mse_buffer", "feature_train_time")
 
 
 @dataclass
@@ -125,7 +123,7 @@ class Trainer:
     """One run: one environment × one condition × one seed, resumable from its run directory."""
 
     def __init__(
-        self, config: Config, store: RunStore, backend: Backend | None = None, pretrained: PretrainedCache | None = None
+        self, config: Config, store: RunStore, backend: Backend | None = None, cache: PretrainedCache | None = None
     ) -> None:
         self.config = config.resolved()
         self.store = store
@@ -156,10 +154,10 @@ class Trainer:
         self.buffer_statistics = self.normalizes and mode == "buffer"
         self.counters = {"steps_es": 0, "steps_post": 0, "steps_features": 0, "wall_time": 0.0}
         self.best_post_fitness = -np.inf
-        self.pretrained = self.features is None
+        self.features_ready = self.features is None
         self._pretraining: tuple[int, int] | None = None  # (epochs, updates) of an unfinished pre-training
         self._backend = backend
-        self._cache = pretrained
+        self._cache = cache
         if store.has_checkpoint():
             self._load(store.load_checkpoint())
         else:  # rows a crash left before the first checkpoint would be written again
@@ -175,7 +173,7 @@ class Trainer:
     def finished(self) -> bool:
         """The budget is spent, and at least one generation ran (a random dataset larger than the
         budget would otherwise leave a run without an agent)."""
-        return self.pretrained and self.es.generation >= 1 and self.steps >= self.config.run.steps
+        return self.features_ready and self.es.generation >= 1 and self.steps >= self.config.run.steps
 
     def state_dict(self) -> dict[str, dict[str, np.ndarray]]:
         trainer = {k: np.array(v) for k, v in self.counters.items()}
@@ -211,7 +209,7 @@ class Trainer:
             if "pretraining" in state:
                 self._pretraining = (int(state["pretraining"]["epoch"]), int(state["pretraining"]["updates"]))
             else:
-                self.pretrained = True
+                self.features_ready = True
         self.store.truncate_metrics(self.es.generation)
 
     # -- the loop ----------------------------------------------------------------------------
@@ -229,11 +227,11 @@ class Trainer:
             parallel.lost_workers_timeout_s,
         )
         try:
-            if not self.pretrained:
+            if not self.features_ready:
                 self.pretrain(backend, on_phase or (lambda *args: None))
             sampled = None
             while not self.finished:
-                row, sampled = self.generation(backend, sampled)
+                row, sampled = self.run_generation(backend, sampled)
                 if on_generation is not None:
                     on_generation(row)
         finally:
@@ -297,12 +295,12 @@ class Trainer:
 
     def _end_pretraining(self, mark: float) -> None:
         self._restart_statistics()
-        self.pretrained = True
+        self.features_ready = True
         self._pretraining = None
         self.counters["wall_time"] += time.perf_counter() - mark
         self.store.save_checkpoint(self.state_dict())
 
-    def generation(self, backend: Backend, sampled: Sampled | None = None) -> tuple[dict[str, Any], Sampled | None]:
+    def run_generation(self, backend: Backend, sampled: Sampled | None = None) -> tuple[dict[str, Any], Sampled | None]:
         """One generation. `sampled` is this generation's evaluated population when the previous
         call already computed it; the return value is the next generation's, when computed here.
 

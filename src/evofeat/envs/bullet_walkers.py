@@ -9,12 +9,11 @@ observation of the reference classes and replace reward and termination (DESIGN 
 from __future__ import annotations
 
 from evofeat.envs.quiet import c_output_silenced
+from evofeat.envs.shared import HALFCHEETAH_MIN_TORSO_Z, JOINT_AT_LIMIT_PENALTY
 
 with c_output_silenced():  # pybullet prints its build time when imported
     from pybullet_envs_gymnasium.gym_locomotion_envs import HalfCheetahBulletEnv, Walker2DBulletEnv
 
-HALFCHEETAH_MIN_TORSO_Z = 0.3
-JOINT_AT_LIMIT_PENALTY = 0.1
 
 
 class _ESWalkerBase:

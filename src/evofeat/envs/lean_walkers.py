@@ -28,6 +28,7 @@ import numpy as np
 import pybullet_data
 
 from evofeat.envs.quiet import c_output_silenced
+from evofeat.envs.shared import HALFCHEETAH_MIN_TORSO_Z, JOINT_AT_LIMIT_PENALTY, MAX_PITCH, RENDER_SIZE, WALKER_MIN_TORSO_Z
 
 with c_output_silenced():  # pybullet prints its build time when imported
     import pybullet as pb
@@ -50,17 +51,12 @@ INITIAL_JOINT_RANGE = 0.1  # initial joint positions uniform in ±0.1 rad (or m)
 JOINT_LIMIT_FRACTION = 0.99  # |scaled position| above this counts as at the limit
 JOINT_LIMIT_FRACTION_F32 = float(np.float32(JOINT_LIMIT_FRACTION))  # as numpy compares it with float32
 OBS_CLIP = 5.0
-WALKER_MIN_TORSO_Z = 0.8
-HALFCHEETAH_MIN_TORSO_Z = 0.3
-MAX_PITCH = 1.0
-JOINT_AT_LIMIT_PENALTY = 0.1
 SPEED_SCALE = 0.3
 JOINT_SPEED_SCALE = 0.1
 # The reference's joint-name conventions in MJCF files converted by pybullet.
 PASSIVE_PREFIX, FIXED_PREFIX = "ignore", "jointfix"
 
 
-RENDER_SIZE = (320, 240)  # width, height of rgb_array frames
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ import numpy as np
 from gymnasium import spaces
 
 from evofeat.envs.quiet import c_output_silenced
+from evofeat.envs.shared import RENDER_SIZE
 from evofeat.envs.track import DEFAULT_TRACK_SEED, SectionProgress, make_track
 
 with c_output_silenced():  # pybullet prints its build time when imported
@@ -51,7 +52,6 @@ LASER_LINK = "laser"
 # fixes at 1: so only the walls' mask has bit 1, and rays are cast with the walls' group as mask.
 RAY_GROUP, WALL_GROUP, GROUND_GROUP, CAR_GROUP = 1, 2, 4, 8
 
-RENDER_SIZE = (320, 240)  # width, height of rgb_array frames
 
 
 class RacecarEnv(gymnasium.Env):

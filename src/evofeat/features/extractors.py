@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
 from torch import nn
 
+from evofeat.config import FeaturesSection
 from evofeat.features.buffer import EpisodeBuffer
 from evofeat.features.models import AutoEncoder, AutoEncoderForwardModel, SequenceToSequence
 from evofeat.nets.feature_kernels import ExtractorWeights
@@ -26,12 +27,18 @@ EVAL_CHUNK = 4096
 
 @dataclass(frozen=True)
 class ExtractorSettings:
-    hidden: int = 50
-    window: int = 5
-    batch_size: int = 50
-    lr: float = 1e-3
-    sequence_steps: int = 50
-    device: str = "cpu"
+    """The [features] keys an extractor reads; their defaults live in config.FeaturesSection."""
+
+    hidden: int
+    window: int
+    batch_size: int
+    lr: float
+    sequence_steps: int
+    device: str
+
+    @classmethod
+    def of(cls, section: FeaturesSection) -> ExtractorSettings:
+        return cls(**{f.name: getattr(section, f.name) for f in fields(cls)})
 
 
 class Extractor:

@@ -9,7 +9,6 @@ shared by a condition and its `*` twin, which differ only after pre-training.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import time
@@ -21,14 +20,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from evofeat.config import FeaturesSection
+from evofeat.config import FeaturesSection, differences, fingerprint
 from evofeat.errors import EvofeatError
 from evofeat.features.buffer import EpisodeBuffer
 from evofeat.features.extractors import EXTRACTORS, EpochCallback, ExtractorSettings
 from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
 from evofeat.seeding import Purpose, episode_seeds, stream
-from evofeat.store import flatten, load_npz, nest, save_npz_atomic
+from evofeat.arrays import flatten, nest
+from evofeat.store import load_npz, save_npz_atomic
 
 Trajectory = tuple[np.ndarray, np.ndarray]
 MSE_BUFFER_SAMPLES = 2048  # feature_mse_buffer is estimated on this many samples of the buffer
@@ -52,14 +52,7 @@ class FeatureLearning:
         self.extractor = EXTRACTORS[condition.rstrip("*")](
             obs_dim,
             act_dim,
-            ExtractorSettings(
-                hidden=settings.hidden,
-                window=settings.window,
-                batch_size=settings.batch_size,
-                lr=settings.lr,
-                sequence_steps=settings.sequence_steps,
-                device=settings.device,
-            ),
+            ExtractorSettings.of(settings),
             seed=int(np.random.SeedSequence([seed, int(Purpose.FEATURE_INIT)]).generate_state(1)[0]),
         )
         self.buffer = EpisodeBuffer()
@@ -223,10 +216,6 @@ class Pretrained:
     steps: int
 
 
-def fingerprint(settings: dict[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
-
-
 class PretrainedCache:
     """A folder of pre-trained extractors, NAME/pretrained.npz, one per (environment, extractor,
     seed): the paper's 500 pre-training epochs are paid once for a condition and its * twin.
@@ -267,20 +256,3 @@ class PretrainedCache:
                 "cache/steps_features": np.array(pretrained.steps),
             },
         )
-
-
-def differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """['features.pretrain_epochs: 5 there, 500 now', ...]: the keys of two nested settings
-    dictionaries whose values differ, for messages that say what to change."""
-    a, b = _flat(old), _flat(new)
-    return [f"{k}: {a.get(k)!r} there, {b.get(k)!r} now" for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)]
-
-
-def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out

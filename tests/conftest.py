@@ -1,6 +1,17 @@
+"""Shared by the test modules (`from conftest import ...`): tiny configs, running and comparing runs,
+and the console command as a user runs it."""
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import pytest
 
 from evofeat.config import load_config
+from evofeat.store import RunStore
+from evofeat.train import Trainer
 
 TINY = {
     ("run", "steps"): 700,
@@ -22,3 +33,63 @@ def tiny_config():
         return load_config(None, overrides)
 
     return make
+
+
+# [features] for runs with an extractor that take seconds (tiny_config's keys)
+FEATURES = {
+    "features__random_episodes": 30,
+    "features__pretrain_epochs": 3,
+    "features__continual_epochs": 3,
+    "features__replace_fraction": 0.05,
+    "features__hidden": 16,
+    "run__steps": 2000,
+}
+CLOCK_COLUMNS = ("wall_time", "feature_train_time")  # the metrics that measure time, not the run
+
+# command-line flags of a walker2d run of a few generations with short episodes
+TINY_ARGS = ["--set", "es.sample_size=3", "--set", "eval.max_steps=40", "--set", "eval.post_episodes=2", "--backend", "serial"]
+COMMAND = [sys.executable, "-c", "from evofeat.cli import main; main()"]
+
+
+def train(tmp_path, name, config, backend=None):
+    store = RunStore.create(tmp_path / name, config.resolved())
+    Trainer(config, store, backend).run()
+    return store
+
+
+def metrics_without_time(run):
+    """A run's metrics.csv rows (from its RunStore or its folder) without the clock columns: what two
+    runs that should agree must agree on exactly."""
+    store = run if isinstance(run, RunStore) else RunStore(Path(run))
+    return [{k: v for k, v in row.items() if k not in CLOCK_COLUMNS} for row in store.read_metrics()]
+
+
+def start(*args, cwd=None):
+    """`evofeat ARGS` as a user starts it, unbuffered so its output can be read as it comes."""
+    env = dict(os.environ, COLUMNS="200", PYTHONUNBUFFERED="1")
+    return subprocess.Popen(
+        [*COMMAND, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd
+    )
+
+
+def evofeat(*args, cwd=None):
+    """`evofeat ARGS` run to its end."""
+    process = start(*args, cwd=cwd)
+    out, err = process.communicate(timeout=300)
+    return subprocess.CompletedProcess(process.args, process.returncode, out, err)
+
+
+def assert_one_line_error(result, *fragments):
+    assert result.returncode == 2, result.stderr + result.stdout
+    assert "Traceback" not in result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    for fragment in fragments:
+        assert fragment in lines[0]
+
+
+def wait_for(predicate, timeout=120.0):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.05)

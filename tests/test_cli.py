@@ -1,35 +1,16 @@
 """The command line as a user meets it: real subprocesses, exit codes, one-line errors."""
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import TINY_ARGS as TINY
+from conftest import assert_one_line_error, evofeat
+
 from evofeat.store import RunStore
 
 pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
-
-TINY = ["--set", "es.sample_size=3", "--set", "eval.max_steps=40", "--set", "eval.post_episodes=2", "--backend", "serial"]
-
-
-def evofeat(*args, cwd=None):
-    env = dict(os.environ, COLUMNS="200")
-    return subprocess.run(
-        [sys.executable, "-c", "from evofeat.cli import main; main()", *map(str, args)],
-        capture_output=True, text=True, cwd=cwd, env=env, timeout=300,
-    )
-
-
-def assert_one_line_error(result, *fragments):
-    assert result.returncode == 2, result.stderr + result.stdout
-    assert "Traceback" not in result.stderr
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1, result.stderr
-    for fragment in fragments:
-        assert fragment in lines[0]
 
 
 @pytest.mark.parametrize(

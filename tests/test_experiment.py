@@ -15,8 +15,7 @@ from evofeat.features.phase import FeatureLearning, PretrainedCache
 from evofeat.store import RunStore
 from evofeat.train import Trainer, pretraining_key
 
-from test_cli import assert_one_line_error, evofeat
-from test_feature_training import COMPARED, FEATURES
+from conftest import CLOCK_COLUMNS, FEATURES, assert_one_line_error, evofeat, metrics_without_time
 
 FAST_FEATURES = {**FEATURES, "run__steps": 1200, "features__pretrain_max_updates": 4, "features__continual_max_updates": 4}
 
@@ -117,7 +116,7 @@ def test_experiment_resumes_skips_finished_runs_and_records_failures(tmp_path, e
     resumed = runs[0].metrics
     assert [r["generation"] for r in resumed] == list(range(1, len(resumed) + 1))
     np.testing.assert_equal(
-        [{k: r[k] for k in COMPARED} for r in resumed], [{k: r[k] for k in COMPARED} for r in straight.read_metrics()]
+        [{k: v for k, v in r.items() if k not in CLOCK_COLUMNS} for r in resumed], metrics_without_time(straight)
     )
 
     table = io.StringIO()
@@ -147,7 +146,7 @@ def test_cached_pretraining_gives_the_same_run_and_serves_the_star_twin(tmp_path
         config = tiny_config(run__condition=condition, **FAST_FEATURES)
         store = RunStore.create(tmp_path / name, config.resolved())
         Trainer(config, store, cache=cache if with_cache else None).run()
-        return [{k: r[k] for k in COMPARED} for r in store.read_metrics()]
+        return metrics_without_time(store)
 
     run("plain", "StS", with_cache=True)  # pre-trains and fills the cache
     assert cache.path("walker2d-StS-s1").is_file()

@@ -8,9 +8,10 @@ import time
 
 import numpy as np
 import pytest
-from test_training import metrics_without_time
+from conftest import TINY, metrics_without_time, train
 
 from evofeat.rollout import ProcessBackend
+from evofeat.config import load_config
 from evofeat.store import RunStore
 from evofeat.train import Trainer, evaluator_spec
 
@@ -21,10 +22,10 @@ pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` lea
 KILL_AT = 10
 
 
-def train(tmp_path, name, config, backend=None):
-    store = RunStore.create(tmp_path / name, config.resolved())
-    Trainer(config, store, backend).run()
-    return store
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The undisturbed run every test here compares with, trained once for the module."""
+    return metrics_without_time(train(tmp_path_factory.mktemp("reference"), "reference", load_config(None, dict(TINY))))
 
 
 def kill_on_submission(pool, kill, n=KILL_AT):
@@ -41,8 +42,7 @@ def kill_on_submission(pool, kill, n=KILL_AT):
     pool._submit = submit_then_kill
 
 
-def test_a_pool_worker_killed_mid_generation_changes_nothing(tmp_path, tiny_config):
-    reference = train(tmp_path, "reference", tiny_config())
+def test_a_pool_worker_killed_mid_generation_changes_nothing(tmp_path, tiny_config, reference):
     config = tiny_config(parallel__backend="processes", parallel__workers=2)
     backend = ProcessBackend(evaluator_spec(config.resolved()), 2)
     kill_on_submission(backend.pool, lambda slot: os.kill(backend.pool.pid(slot), signal.SIGKILL))
@@ -51,7 +51,7 @@ def test_a_pool_worker_killed_mid_generation_changes_nothing(tmp_path, tiny_conf
     finally:
         backend.close()
     assert backend.pool.lost == 1
-    np.testing.assert_equal(metrics_without_time(disturbed), metrics_without_time(reference))
+    np.testing.assert_equal(metrics_without_time(disturbed), reference)
 
 
 @pytest.fixture(scope="module")
@@ -77,17 +77,16 @@ def ray_config(tiny_config, cluster):
     return tiny_config(parallel__backend="ray", parallel__workers=2, parallel__ray_address=cluster.address)
 
 
-def test_short_training_on_a_two_node_cluster(tmp_path, tiny_config, cluster):
+def test_short_training_on_a_two_node_cluster(tmp_path, tiny_config, cluster, reference):
     import ray
 
-    reference = train(tmp_path, "reference", tiny_config())
     busy_cpus = []
     config = ray_config(tiny_config, cluster)
     store = RunStore.create(tmp_path / "cluster", config.resolved())
     Trainer(config, store).run(lambda row: busy_cpus.append(ray.cluster_resources()["CPU"] - ray.available_resources().get("CPU", 0)))
     assert not ray.is_initialized(), "the backend disconnects from the cluster it joined"
     assert set(busy_cpus) == {2.0}, "one actor on each node"
-    np.testing.assert_equal(metrics_without_time(store), metrics_without_time(reference))
+    np.testing.assert_equal(metrics_without_time(store), reference)
 
 
 def ray_run_with_kill(tmp_path, tiny_config, cluster, kill):
@@ -103,13 +102,12 @@ def ray_run_with_kill(tmp_path, tiny_config, cluster, kill):
         backend.close()
 
 
-def test_a_ray_actor_killed_mid_generation_changes_nothing(tmp_path, tiny_config, cluster):
+def test_a_ray_actor_killed_mid_generation_changes_nothing(tmp_path, tiny_config, cluster, reference):
     import ray
 
-    reference = train(tmp_path, "reference", tiny_config())
     disturbed, backend = ray_run_with_kill(tmp_path, tiny_config, cluster, lambda b, slot: ray.kill(b.pool.actor(slot)))
     assert backend.pool.lost == 1
-    np.testing.assert_equal(metrics_without_time(disturbed), metrics_without_time(reference))
+    np.testing.assert_equal(metrics_without_time(disturbed), reference)
 
 
 def lose_the_worker_node(cluster, backend):
@@ -133,10 +131,9 @@ def lose_the_worker_node(cluster, backend):
     raise AssertionError("the lost node's actor still answers")
 
 
-def test_a_node_lost_mid_generation_changes_nothing(tmp_path, tiny_config, cluster):
+def test_a_node_lost_mid_generation_changes_nothing(tmp_path, tiny_config, cluster, reference):
     """The worker node goes and does not come back: the head's actor does the rest of the run."""
-    reference = train(tmp_path, "reference", tiny_config())
     disturbed, backend = ray_run_with_kill(tmp_path, tiny_config, cluster, lambda b, slot: lose_the_worker_node(cluster, b))
     assert backend.pool.lost == 1
-    np.testing.assert_equal(metrics_without_time(disturbed), metrics_without_time(reference))
+    np.testing.assert_equal(metrics_without_time(disturbed), reference)
     cluster.add_node(num_cpus=1)

@@ -3,21 +3,11 @@
 import numpy as np
 import pytest
 
+from conftest import FEATURES
+from conftest import metrics_without_time as compared
+
 from evofeat.store import RunStore, load_npz
 from evofeat.train import Trainer
-
-FEATURES = {
-    "features__random_episodes": 30,
-    "features__pretrain_epochs": 3,
-    "features__continual_epochs": 3,
-    "features__replace_fraction": 0.05,
-    "features__hidden": 16,
-    "run__steps": 2000,
-}
-COMPARED = [
-    "generation", "steps", "steps_es", "steps_post", "steps_features", "best_post_fitness",
-    "gen_post_fitness", "gen_best_fitness", "center_norm", "feature_mse_policy", "feature_mse_buffer",
-]
 
 
 def run(tmp_path, name, config, generations=None):
@@ -26,10 +16,6 @@ def run(tmp_path, name, config, generations=None):
     versions = []
     trainer.run(lambda row: versions.append(trainer.features.extractor.version))
     return store, trainer, versions
-
-
-def compared(store):
-    return [{k: row[k] for k in COMPARED} for row in store.read_metrics()]
 
 
 def test_star_condition_keeps_learning_and_tracks_policy_data(tmp_path, tiny_config):

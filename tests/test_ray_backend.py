@@ -8,9 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from test_cli import evofeat
-from test_feature_training import FEATURES
-from test_training import metrics_without_time, train
+from conftest import FEATURES, evofeat, metrics_without_time, train
 
 from evofeat.store import RunStore
 from evofeat.train import Trainer, evaluator_spec

@@ -10,8 +10,8 @@ import pytest
 
 from evofeat.store import RunStore
 
-from test_cli import evofeat
-from test_run_safety import comparable, start, wait_for
+from conftest import evofeat, start, wait_for
+from conftest import metrics_without_time as comparable
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")]
 

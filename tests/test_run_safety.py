@@ -4,8 +4,6 @@ for input that cannot run, resume that checks what it resumes, signals, the budg
 import os
 import re
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -15,7 +13,9 @@ import tomllib
 from evofeat.runlock import RunLock
 from evofeat.store import RunStore
 
-from test_cli import TINY, assert_one_line_error, evofeat
+from conftest import TINY_ARGS as TINY
+from conftest import assert_one_line_error, evofeat, start, wait_for
+from conftest import metrics_without_time as comparable
 
 pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
 
@@ -37,30 +37,6 @@ backend = "serial"
 conditions = ["EtE"]
 seeds = "1-4"
 """
-
-
-def start(*args):
-    env = dict(os.environ, COLUMNS="200", PYTHONUNBUFFERED="1")
-    return subprocess.Popen(
-        [sys.executable, "-c", "from evofeat.cli import main; main()", *map(str, args)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-    )
-
-
-def wait_for(predicate, timeout=120.0):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.05)
-
-
-def comparable(run_dir):
-    """metrics.csv without its clock readings."""
-    rows = RunStore(run_dir).read_metrics()
-    for row in rows:
-        row.pop("wall_time")
-        row.pop("feature_train_time")
-    return rows
 
 
 def test_two_experiment_processes_share_the_grid_instead_of_duplicating_it(tmp_path):

@@ -2,24 +2,10 @@
 
 import numpy as np
 
+from conftest import metrics_without_time, train
+
 from evofeat.store import RunStore, load_npz
 from evofeat.train import Trainer
-
-STABLE_COLUMNS = [
-    "generation", "steps", "steps_es", "steps_post", "steps_features", "best_post_fitness",
-    "gen_post_fitness", "gen_best_fitness", "gen_mean_fitness", "center_norm",
-    "feature_mse_policy", "feature_mse_buffer",
-]
-
-
-def metrics_without_time(store):
-    return [{k: row[k] for k in STABLE_COLUMNS} for row in store.read_metrics()]
-
-
-def train(tmp_path, name, config):
-    store = RunStore.create(tmp_path / name, config.resolved())
-    Trainer(config, store).run()
-    return store
 
 
 def test_metrics_rows_and_budget(tmp_path, tiny_config):

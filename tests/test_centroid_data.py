@@ -6,7 +6,7 @@ from dataclasses import fields
 
 import numpy as np
 
-from evofeat.config import FeaturesSection
+from evofeat.config import Condition, FeaturesSection
 from evofeat.features.phase import FeatureLearning
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
 
@@ -26,7 +26,7 @@ def counting_episodes(lengths):
 
 
 def phase(needed=150):
-    learning = FeatureLearning("StS*", FeaturesSection(segment_steps=100), OBS, ACT, seed=3)
+    learning = FeatureLearning(Condition.parse("StS*"), FeaturesSection(segment_steps=100), OBS, ACT, seed=3)
     learning.buffer.capacity = needed * 100  # replace_fraction 0.01
     assert learning.needed == needed
     return learning

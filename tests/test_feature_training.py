@@ -98,12 +98,12 @@ def test_saved_agent_replays_with_the_features_it_was_evolved_with(tmp_path, tin
 def test_buffer_feature_statistics_are_those_of_each_episode_run_alone(condition):
     """feature_sums runs the buffer's episodes in lockstep, padded to the longest; each episode's
     features must be those its own kernel gives (LSTM state and window from its own start)."""
-    from evofeat.config import FeaturesSection
+    from evofeat.config import Condition, FeaturesSection
     from evofeat.features.phase import FeatureLearning
     from evofeat.nets.feature_kernels import make_kernel
 
     rng = np.random.default_rng(0)
-    learning = FeatureLearning(condition, FeaturesSection(hidden=8), 5, 2, seed=1)
+    learning = FeatureLearning(Condition.parse(condition), FeaturesSection(hidden=8), 5, 2, seed=1)
     for length in (3, 17, 1, 9):
         learning.buffer.add(rng.normal(size=(length + 1, 5)), rng.uniform(-1, 1, (length, 2)))
     learning.extractor.set_standardization(learning.buffer.all_observations())

@@ -192,3 +192,18 @@ def test_rollout_workers_do_not_import_torch():
 
     code = "import sys, evofeat.rollout.backends, evofeat.agent; assert 'torch' not in sys.modules, 'torch imported'"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_conditions_parse_once_and_every_kind_has_an_extractor_and_a_kernel():
+    from evofeat.config import CONDITIONS, KINDS, Condition
+    from evofeat.features.extractors import EXTRACTORS
+    from evofeat.nets.feature_kernels import KERNELS
+
+    assert Condition.parse("StS*") == Condition("StS", True) and Condition.parse("StS*").slug == "StS-star"
+    assert [Condition.parse(c).name for c in CONDITIONS] == list(CONDITIONS)
+    assert not Condition.parse("EtE").uses_extractor and Condition.parse("AE").uses_extractor
+    for bad in ("EtE*", "sts", "StS**", ""):
+        with pytest.raises(ValueError, match="unknown condition"):
+            Condition.parse(bad)
+    extractor_kinds = [k for k in KINDS if k != "EtE"]
+    assert sorted(EXTRACTORS) == sorted(extractor_kinds) == sorted(KERNELS)

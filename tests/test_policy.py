@@ -55,3 +55,4 @@ def test_empty_normalizer_is_identity_with_clip():
     norm = RunningNormalizer(2)
     mean, inv_std = norm.transform_arrays()
     np.testing.assert_array_equal(normalize(np.array([[0.3, 9.0]]), mean, inv_std), [[0.3, 5.0]])
+

@@ -11,6 +11,7 @@ import hashlib
 import json
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -25,7 +26,44 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-CONDITIONS = ("EtE", "AE", "AE*", "AE-FM", "AE-FM*", "StS", "StS*", "FStS", "FStS*")
+# What the policy sees: the observation (EtE), or the features of one of the four extractors.
+KINDS = ("EtE", "AE", "AE-FM", "StS", "FStS")
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A condition parsed once: its kind and whether its extractor keeps learning during evolution
+    (a trailing *). The torch extractor (features.extractors.EXTRACTORS) and the numpy kernel
+    (nets.feature_kernels.KERNELS) of a kind are registered under `kind`."""
+
+    kind: str
+    continual: bool = False
+
+    @classmethod
+    def parse(cls, name: str) -> Condition:
+        kind, continual = (name[:-1], True) if name.endswith("*") else (name, False)
+        if kind not in KINDS or (continual and kind == "EtE"):
+            raise ValueError(f"unknown condition {name!r}: use one of {', '.join(CONDITIONS)}")
+        return cls(kind, continual)
+
+    @property
+    def name(self) -> str:
+        return self.kind + ("*" if self.continual else "")
+
+    @property
+    def slug(self) -> str:
+        """The name in file names: StS* -> StS-star."""
+        return self.kind + ("-star" if self.continual else "")
+
+    @property
+    def uses_extractor(self) -> bool:
+        return self.kind != "EtE"
+
+    def __str__(self) -> str:
+        return self.name
+
+
+CONDITIONS = tuple(c for kind in KINDS for c in ((kind,) if kind == "EtE" else (kind, f"{kind}*")))
 PRESETS_DIR = Path(__file__).parent / "presets"
 
 
@@ -51,8 +89,7 @@ class RunSection(_Section):
     @field_validator("condition")
     @classmethod
     def _known_condition(cls, value: str) -> str:
-        if value not in CONDITIONS:
-            raise ValueError(f"unknown condition {value!r}: use one of {', '.join(CONDITIONS)}")
+        Condition.parse(value)
         return value
 
 
@@ -138,6 +175,10 @@ class Config(_Section):
     @property
     def env_id(self) -> str:
         return resolve_env_id(self.run.env)
+
+    @property
+    def condition(self) -> Condition:
+        return Condition.parse(self.run.condition)
 
     @property
     def env_kwargs(self) -> dict[str, Any]:

@@ -32,7 +32,7 @@ from rich.progress import BarColumn, Progress, TextColumn
 from evofeat.config import CONDITIONS, Config, build_config, differences, load_config, read_toml, resolve_preset_path
 from evofeat.envs import resolve_env_id
 from evofeat.errors import EvofeatError
-from evofeat.features.phase import PretrainedCache, uses_extractor
+from evofeat.features.phase import PretrainedCache
 from evofeat.records import record
 from evofeat.rollout.pool import WorkersUnavailable
 from evofeat.runs import ERROR_FILE, RunState, read_run
@@ -176,7 +176,7 @@ def plan_experiment(
     out = Path(out)
     base, grid = load_experiment(path, conditions, seeds, overrides, sets)
     configs = run_configs(base, grid, out)
-    for config in {(c.run.env, uses_extractor(c.run.condition)): c for c in configs}.values():
+    for config in {(c.run.env, c.condition.uses_extractor): c for c in configs}.values():
         check_runnable(config)
     dirs = [out / run_name(config) for config in configs]
     for config, run_dir in zip(configs, dirs):

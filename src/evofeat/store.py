@@ -43,7 +43,7 @@ class RunExists(EvofeatError):
 
 def run_name(config: Config) -> str:
     env = config.run.env.replace("/", "_").replace(":", "_")  # module:id envs too
-    condition = config.run.condition.replace("*", "-star")
+    condition = config.condition.slug
     return f"{env}-{condition}-s{config.run.seed}"
 
 

@@ -26,7 +26,6 @@ from evofeat.features.phase import (
     FeatureLearning,
     Pretrained,
     PretrainedCache,
-    uses_extractor,
 )
 from evofeat.nets import MLPPolicy, RunningNormalizer
 from evofeat.rollout import Backend, EpisodeBatch, EpisodeResults, make_backend
@@ -62,7 +61,7 @@ def evaluator_spec(config: Config) -> EvaluatorSpec:
 def pretraining_key(config: Config) -> tuple[str, dict[str, Any]]:
     """The cache entry of a run's pre-training: its name (ENV-EXTRACTOR-sSEED, the same for a
     condition and its * twin) and every setting the random dataset and pre-training depend on."""
-    kind = config.run.condition.rstrip("*")
+    kind = config.condition.kind
     name = run_name(config.model_copy(update={"run": config.run.model_copy(update={"condition": kind})}))
     settings = {
         "env_id": config.env_id,
@@ -90,7 +89,7 @@ def check_runnable(config: Config) -> tuple[int, int]:
     environment's spaces and the extractor's device. Returns the observation and action sizes."""
     dims = env_dims(config.env_id)
     device = config.features.device
-    if uses_extractor(config.run.condition) and device.startswith("cuda") and not torch.cuda.is_available():
+    if config.condition.uses_extractor and device.startswith("cuda") and not torch.cuda.is_available():
         raise EvofeatError(f"features.device = {device!r} but this machine has no CUDA device: use cpu")
     return dims
 
@@ -130,8 +129,8 @@ class Trainer:
         c = self.config
         obs_dim, act_dim = check_runnable(c)
         self.features = (
-            FeatureLearning(c.run.condition, c.features, obs_dim, act_dim, c.run.seed)
-            if uses_extractor(c.run.condition)
+            FeatureLearning(c.condition, c.features, obs_dim, act_dim, c.run.seed)
+            if c.condition.uses_extractor
             else None
         )
         self.policy = MLPPolicy(self.features.feature_dim if self.features else obs_dim, act_dim, c.policy.hidden)

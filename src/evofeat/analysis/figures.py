@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evofeat.config import CONDITIONS
+from evofeat.config import KINDS, Condition
 
 Band = tuple[np.ndarray, np.ndarray, np.ndarray]  # mean, low, high on the step grid
 PRETRAINED, CONTINUAL = "black", "tab:red"  # the paper's figure 3: black without *, red with *
@@ -29,15 +29,14 @@ def _pyplot():
 def curve_panels(conditions: Sequence[str]) -> list[list[str]]:
     """Conditions without * and with * in two panels, EtE as the reference in both (figure 2);
     a panel that would show EtE alone is dropped (figure 4 compares EtE and StS* in one)."""
-    plain = [c for c in conditions if not c.endswith("*")]
-    continual = [c for c in conditions if c == "EtE" or c.endswith("*")]
+    plain = [c for c in conditions if not Condition.parse(c).continual]
+    continual = [c for c in conditions if c == "EtE" or Condition.parse(c).continual]
     return [panel for panel in (plain, continual) if set(panel) - {"EtE"}] or [list(conditions)]
 
 
 def _color(condition: str) -> str:
     """One colour per extractor, the same for X and X*: they never share a panel."""
-    kinds = list(dict.fromkeys(c.rstrip("*") for c in CONDITIONS))
-    return f"C{kinds.index(condition.rstrip('*'))}"
+    return f"C{KINDS.index(Condition.parse(condition).kind)}"
 
 
 def draw_curves(
@@ -55,7 +54,7 @@ def draw_curves(
         ax.grid(alpha=0.3)
         ax.legend(loc="upper left", fontsize=8)
         if len(panels) > 1:
-            continual = any(c.endswith("*") for c in panel)
+            continual = any(Condition.parse(c).continual for c in panel)
             ax.set_title("extractor trained during evolution (*)" if continual else "extractor pre-trained only", fontsize=10)
     fig.suptitle(f"{env}: post-evaluated best so far, mean and {confidence:.0%} bootstrap band of the mean")
     axes[-1, 0].set_xlabel(xlabel)
@@ -68,7 +67,7 @@ def draw_mse(env: str, stages: Sequence[str], values: dict[str, list[np.ndarray]
     """values[condition][k]: feature_mse_policy of the condition's runs at stages[k]. One panel per
     extractor; at each stage the condition without * (black) beside its * twin (red)."""
     plt = _pyplot()
-    kinds = list(dict.fromkeys(c.rstrip("*") for c in values))
+    kinds = list(dict.fromkeys(Condition.parse(c).kind for c in values))
     fig, axes = plt.subplots(1, len(kinds), figsize=(3.2 * len(kinds) + 0.8, 3.6), squeeze=False)
     for ax, kind in zip(axes[0], kinds):
         for offset, condition, color in ((-0.18, kind, PRETRAINED), (0.18, f"{kind}*", CONTINUAL)):

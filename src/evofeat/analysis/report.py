@@ -19,7 +19,7 @@ import numpy as np
 
 from evofeat.analysis.figures import Band, draw_curves, draw_mse
 from evofeat.analysis.statistics import Comparison, bootstrap_mean_band, compare, smallest_p, step_curve
-from evofeat.config import CONDITIONS
+from evofeat.config import CONDITIONS, Condition
 from evofeat.errors import EvofeatError
 from evofeat.runs import RunState, read_runs
 
@@ -32,11 +32,11 @@ STAGES = {"start": 0.0, "middle": 0.5, "end": 1.0}  # of the budget, as in figur
 
 def paper_tested(a: str, b: str) -> bool:
     """The comparisons the paper reports: X vs X*, EtE vs each X*, and StS* vs the other * ones."""
-    pair = {a, b}
+    x, y = Condition.parse(a), Condition.parse(b)
     return (
-        len({c.rstrip("*") for c in pair}) == 1
-        or ("EtE" in pair and any(c.endswith("*") for c in pair))
-        or ("StS*" in pair and all(c.endswith("*") for c in pair))
+        x.kind == y.kind
+        or ("EtE" in (a, b) and (x.continual or y.continual))
+        or ("StS*" in (a, b) and x.continual and y.continual)
     )
 
 
@@ -198,7 +198,7 @@ def _env_section(env: EnvReport, image: Callable[[str], str]) -> list[str]:
 def _mse_tests(mse: dict[str, list[np.ndarray]]) -> list[tuple[str, str, str, Comparison]]:
     """X against X* at every stage but the start (where both have the same pre-trained extractor)."""
     tests = []
-    for kind in [c for c in mse if not c.endswith("*") and f"{c}*" in mse]:
+    for kind in [c for c in mse if not Condition.parse(c).continual and f"{c}*" in mse]:
         for i, stage in enumerate(STAGES):
             a, b = mse[kind][i], mse[f"{kind}*"][i]
             a, b = a[np.isfinite(a)], b[np.isfinite(b)]

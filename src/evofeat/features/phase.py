@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from evofeat.config import FeaturesSection, differences, fingerprint
+from evofeat.config import Condition, FeaturesSection, differences, fingerprint
 from evofeat.errors import EvofeatError
 from evofeat.features.buffer import EpisodeBuffer
 from evofeat.features.extractors import EXTRACTORS, EpochCallback, ExtractorSettings
@@ -34,22 +34,18 @@ Trajectory = tuple[np.ndarray, np.ndarray]
 MSE_BUFFER_SAMPLES = 2048  # feature_mse_buffer is estimated on this many samples of the buffer
 
 
-def uses_extractor(condition: str) -> bool:
-    return condition != "EtE"
-
-
 class FeatureLearning:
     """Extractor + buffer + the schedule by which they learn."""
 
-    def __init__(self, condition: str, settings: FeaturesSection, obs_dim: int, act_dim: int, seed: int) -> None:
+    def __init__(self, condition: Condition, settings: FeaturesSection, obs_dim: int, act_dim: int, seed: int) -> None:
         # torch's float reductions give other last bits with other thread counts, so the count is a
         # setting rather than the machine's cores; one thread is also the fastest at these sizes
         # (with 2 threads on 2 busy cores an update took 30 to 200 times longer).
         torch.set_num_threads(settings.threads)
         self.settings = settings
         self.seed = seed
-        self.continual = condition.endswith("*")
-        self.extractor = EXTRACTORS[condition.rstrip("*")](
+        self.continual = condition.continual
+        self.extractor = EXTRACTORS[condition.kind](
             obs_dim,
             act_dim,
             ExtractorSettings.of(settings),

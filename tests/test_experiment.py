@@ -9,7 +9,8 @@ from rich.console import Console
 
 import evofeat.experiment as experiment
 from evofeat.errors import EvofeatError
-from evofeat.experiment import ExperimentProgress, parse_conditions, parse_seeds, plan_experiment, run_experiment
+from evofeat.experiment import parse_conditions, parse_seeds, plan_experiment, run_experiment
+from evofeat.progress import ExperimentProgress
 from evofeat.runs import read_runs, status_table
 from evofeat.features.phase import FeatureLearning, PretrainedCache
 from evofeat.store import RunStore

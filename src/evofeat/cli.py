@@ -23,9 +23,9 @@ from evofeat.agent import Agent
 from evofeat.config import Config, load_config
 from evofeat.envs import ENVIRONMENTS
 from evofeat.errors import EvofeatError
-from evofeat.experiment import ExperimentProgress, plan_experiment, run_at_once, run_experiment
+from evofeat.experiment import plan_experiment, run_at_once, run_experiment
 from evofeat.features.phase import PretrainedCache
-from evofeat.progress import TrainingProgress
+from evofeat.progress import ExperimentProgress, TrainingProgress
 from evofeat.records import record
 from evofeat.rollout import make_backend
 from evofeat.rollout.pool import WorkersUnavailable

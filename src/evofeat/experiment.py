@@ -16,7 +16,6 @@ An experiment file is a run config (the sections of a preset) with an optional t
 
 from __future__ import annotations
 
-import math
 import multiprocessing as mp
 import os
 import sys
@@ -27,12 +26,12 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn
 
 from evofeat.config import CONDITIONS, Config, build_config, differences, load_config, read_toml, resolve_preset_path
 from evofeat.envs import resolve_env_id
 from evofeat.errors import EvofeatError
 from evofeat.features.phase import PretrainedCache
+from evofeat.progress import ExperimentProgress
 from evofeat.records import record
 from evofeat.rollout.pool import WorkersUnavailable
 from evofeat.runs import ERROR_FILE, RunState, read_run
@@ -203,94 +202,6 @@ def _created(run_dir: Path, config: Config) -> RunStore:
 
 
 # -- running --------------------------------------------------------------------------------------
-
-
-def _duration(seconds: float) -> str:
-    if math.isinf(seconds):
-        return "?"
-    return time.strftime("%H:%M:%S", time.gmtime(seconds)) if seconds < 86400 else f"{seconds / 86400:.1f} days"
-
-
-class ExperimentProgress:
-    """The experiment's progress: runs done, steps done / total over the grid, time left.
-
-    On a terminal one line rewritten in place; in a log a plain line every few seconds. The time
-    left extrapolates the steps per second of this invocation to the steps still to do.
-    """
-
-    def __init__(self, console: Console, runs: list[RunState], log_every_s: float = 10.0) -> None:
-        self.console = console
-        self.log_every_s = log_every_s
-        self.total_runs = len(runs)
-        self.total_steps = sum(r.config.run.steps for r in runs)
-        self.done_runs = sum(r.finished for r in runs)
-        self.failed_runs = 0
-        self.steps_done = sum(min(r.steps, r.config.run.steps) for r in runs)
-        self._first_steps = self.steps_done
-        self._run: RunState | None = None
-        self._run_steps = 0  # the current run's steps, as counted in steps_done
-        self._start = time.perf_counter()
-        self._last_log = -math.inf
-        self._bar: Progress | None = None
-        if console.is_terminal:
-            self._bar = Progress(TextColumn("{task.description}"), BarColumn(), console=console)
-            self._task = self._bar.add_task(self._describe(""), total=self.total_steps)
-
-    def _describe(self, detail: str) -> str:
-        elapsed = time.perf_counter() - self._start
-        rate = (self.steps_done - self._first_steps) / elapsed if elapsed > 0 else 0.0
-        left = (self.total_steps - self.steps_done) / rate if rate > 0 else math.inf
-        failed = f" ({self.failed_runs} failed)" if self.failed_runs else ""
-        return (
-            f"runs {self.done_runs}/{self.total_runs}{failed}  steps {self.steps_done:,}/{self.total_steps:,}  "
-            f"{rate:,.0f} steps/s  left {_duration(left)}  {detail}"
-        )
-
-    def __enter__(self) -> ExperimentProgress:
-        if self._bar is not None:
-            self._bar.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._bar is not None:
-            self._bar.stop()
-
-    def start(self, run: RunState) -> None:
-        self._run = run
-        self._run_steps = min(run.steps, run.config.run.steps)
-        self._show(f"{run.path.name} starting at {run.steps:,} steps", force=True)
-
-    def generation(self, row: dict[str, Any]) -> None:
-        steps = min(int(row["steps"]), self._run.config.run.steps)
-        self.steps_done += steps - self._run_steps
-        self._run_steps = steps
-        self._show(f"{self._run.path.name} gen {int(row['generation'])} best {row['best_post_fitness']:.2f}")
-
-    def end(self, error: str | None) -> None:
-        name = self._run.path.name
-        if error is None:
-            self.done_runs += 1
-        else:
-            self.failed_runs += 1
-            self.console.print(f"{name} failed: {error} (see {self._run.path / ERROR_FILE})", highlight=False)
-        self._show(f"{name} {'done' if error is None else 'failed'}", force=True)
-
-    def refresh(self, runs: list[RunState]) -> None:
-        """Progress read from the run directories, for runs trained by other processes."""
-        self.done_runs = sum(r.finished for r in runs)
-        self.failed_runs = sum(r.status == "failed" for r in runs)
-        self.steps_done = sum(min(r.steps, r.config.run.steps) for r in runs)
-        running = [r.path.name for r in runs if r.status == "running"]
-        self._show(f"{len(running)} running: {', '.join(running)}" if running else "")
-
-    def _show(self, detail: str, force: bool = False) -> None:
-        if self._bar is not None:
-            self._bar.update(self._task, completed=self.steps_done, description=self._describe(detail))
-            return
-        now = time.perf_counter()
-        if force or now - self._last_log >= self.log_every_s:
-            self._last_log = now
-            self.console.print(self._describe(detail), highlight=False)
 
 
 def run_experiment(plan: Plan, progress: ExperimentProgress) -> list[RunState]:

@@ -67,7 +67,7 @@ def estimate(config: Config, calibration_s: float = CALIBRATION_S) -> Estimate:
     try:
         features = trainer.features
         dataset_steps, ms_random, pretrain, continual, ms_update, needed = 0, 0.0, 0, 0, 0.0, 0
-        if features is not None:
+        if features.needs_pretraining:
             batch = features.random_batch()
             k = min(MEASURED_EPISODES, len(batch))
             evaluator.run(replace(batch, params=batch.params[:1], seeds=batch.seeds[:1]))  # warm-up

@@ -23,7 +23,7 @@ from evofeat.es import OpenAIES
 from evofeat.errors import EvofeatError
 from evofeat.features.phase import (
     AFTER_PRETRAINING,
-    FeatureLearning,
+    feature_phase,
     Pretrained,
     PretrainedCache,
 )
@@ -31,7 +31,7 @@ from evofeat.nets import MLPPolicy, RunningNormalizer
 from evofeat.rollout import Backend, EpisodeBatch, EpisodeResults, make_backend
 from evofeat.rollout.lockstep import EvaluatorSpec, env_dimensions, make_env
 from evofeat.seeding import Purpose, episode_seeds, stream
-from evofeat.store import FEATURE_COLUMNS, RunStore, run_name
+from evofeat.store import RunStore, run_name
 
 GenerationCallback = Callable[[dict[str, Any]], None]
 PhaseCallback = Callable[[str, str, int, int], None]
@@ -128,12 +128,8 @@ class Trainer:
         self.store = store
         c = self.config
         obs_dim, act_dim = check_runnable(c)
-        self.features = (
-            FeatureLearning(c.condition, c.features, obs_dim, act_dim, c.run.seed)
-            if c.condition.uses_extractor
-            else None
-        )
-        self.policy = MLPPolicy(self.features.feature_dim if self.features else obs_dim, act_dim, c.policy.hidden)
+        self.features = feature_phase(c.condition, c.features, obs_dim, act_dim, c.run.seed)
+        self.policy = MLPPolicy(self.features.feature_dim, act_dim, c.policy.hidden)
         self.es = OpenAIES(
             self.policy.initial_params(stream(c.run.seed, Purpose.INIT)),
             sigma=c.es.sigma,
@@ -147,13 +143,12 @@ class Trainer:
         # features would mix all its past versions: by default the policy gets the raw features,
         # as in the authors' code; `buffer` recomputes the statistics on the buffer after each
         # training phase (policy.continual_features; the README has the comparison).
-        continual = self.features is not None and self.features.continual
-        mode = c.policy.continual_features if continual else "running"
+        mode = c.policy.continual_features if self.features.continual else "running"
         self.normalizes = c.policy.normalize and mode != "raw"
         self.buffer_statistics = self.normalizes and mode == "buffer"
         self.counters = {"steps_es": 0, "steps_post": 0, "steps_features": 0, "wall_time": 0.0}
         self.best_post_fitness = -np.inf
-        self.features_ready = self.features is None
+        self.features_ready = not self.features.needs_pretraining
         self._pretraining: tuple[int, int] | None = None  # (epochs, updates) of an unfinished pre-training
         self._backend = backend
         self._cache = cache
@@ -183,8 +178,7 @@ class Trainer:
             "trainer": trainer,
             "run": {"settings": np.array(json.dumps(run_settings(self.config), sort_keys=True))},
         }
-        if self.features is not None:
-            state.update(self.features.state_dict())
+        state.update(self.features.state_dict())
         if self._pretraining is not None:
             state["pretraining"] = {"epoch": np.array(self._pretraining[0]), "updates": np.array(self._pretraining[1])}
         return state
@@ -203,12 +197,11 @@ class Trainer:
         for key in self.counters:
             self.counters[key] = type(self.counters[key])(trainer[key])
         self.best_post_fitness = float(trainer["best_post_fitness"])
-        if self.features is not None:
-            self.features.load_state_dict(state)
-            if "pretraining" in state:
-                self._pretraining = (int(state["pretraining"]["epoch"]), int(state["pretraining"]["updates"]))
-            else:
-                self.features_ready = True
+        self.features.load_state_dict(state)
+        if "pretraining" in state:
+            self._pretraining = (int(state["pretraining"]["epoch"]), int(state["pretraining"]["updates"]))
+        else:
+            self.features_ready = True
         self.store.truncate_metrics(self.es.generation)
 
     # -- the loop ----------------------------------------------------------------------------
@@ -321,10 +314,8 @@ class Trainer:
 
         best = int(np.argmax(fitness))
         champion = self._agent(sampled.population[best], sampled.norm, 0.0, t)
-        batches = [champion.episodes(self.post_seeds())]
-        if self.features is not None:
-            batches.append(self._centroid_batch(t, 0, self.features.needed))
-        prefetch = self.steps < self.config.run.steps and not (self.features and self.features.continual)
+        batches = [champion.episodes(self.post_seeds()), *self.features.centroid_batches(self.es.center, self._norm_arrays(), t)]
+        prefetch = self.steps < self.config.run.steps and not self.features.continual
         if prefetch:
             results, upcoming = self._sample(backend, batches)
         else:
@@ -336,14 +327,11 @@ class Trainer:
             self.best_post_fitness = champion.fitness
             self.store.save_best(champion.to_arrays())
 
-        feature_metrics = {name: float("nan") for name in FEATURE_COLUMNS}
-        if self.features is not None:
-            segments, steps = self.features.centroid_data(
-                results[1], lambda round_, left: backend.evaluate(self._centroid_batch(t, round_, left)), t
-            )
-            self.counters["steps_features"] += steps
-            feature_metrics = self.features.learn(segments, t)
-            self._restart_statistics()
+        feature_metrics, steps = self.features.after_generation(
+            results[1:], lambda round_, left: backend.evaluate(self._centroid_batch(t, round_, left)), t
+        )
+        self.counters["steps_features"] += steps
+        self._restart_statistics()
 
         self.counters["wall_time"] += time.perf_counter() - started
         row = {
@@ -405,7 +393,7 @@ class Trainer:
             norm[0],
             norm[1],
             collect,
-            extractor=self.features.weights() if self.features else None,
+            extractor=self.features.weights(),
         )
 
     def _es_seeds(self, t: int) -> np.ndarray:
@@ -425,7 +413,7 @@ class Trainer:
             norm_inv_std=norm[1],
             fitness=fitness,
             generation=generation,
-            extractor=self.features.weights() if self.features else None,
+            extractor=self.features.weights(),
         )
 
 

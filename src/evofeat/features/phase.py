@@ -27,6 +27,7 @@ from evofeat.features.extractors import EXTRACTORS, EpochCallback, ExtractorSett
 from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
 from evofeat.seeding import Purpose, episode_seeds, stream
+from evofeat.store import FEATURE_COLUMNS
 from evofeat.arrays import flatten, nest
 from evofeat.store import load_npz, save_npz_atomic
 
@@ -34,8 +35,42 @@ Trajectory = tuple[np.ndarray, np.ndarray]
 MSE_BUFFER_SAMPLES = 2048  # feature_mse_buffer is estimated on this many samples of the buffer
 
 
+class NoFeatures:
+    """EtE's feature phase: the policy sees the observation; nothing to pre-train, collect or learn."""
+
+    continual = False
+    needs_pretraining = False
+
+    def __init__(self, obs_dim: int) -> None:
+        self.feature_dim = obs_dim
+
+    def weights(self) -> None:
+        return None
+
+    def centroid_batches(self, center: np.ndarray, norm, generation: int) -> list[EpisodeBatch]:
+        return []
+
+    def after_generation(self, first: list[EpisodeResults], more, generation: int) -> tuple[dict[str, float], int]:
+        return {name: float("nan") for name in FEATURE_COLUMNS}, 0
+
+    def state_dict(self) -> dict[str, dict[str, np.ndarray]]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, dict[str, np.ndarray]]) -> None:
+        pass
+
+
+def feature_phase(condition: Condition, settings: FeaturesSection, obs_dim: int, act_dim: int, seed: int):
+    """The condition's feature phase: FeatureLearning for an extractor, NoFeatures for EtE."""
+    if not condition.uses_extractor:
+        return NoFeatures(obs_dim)
+    return FeatureLearning(condition, settings, obs_dim, act_dim, seed)
+
+
 class FeatureLearning:
     """Extractor + buffer + the schedule by which they learn."""
+
+    needs_pretraining = True
 
     def __init__(self, condition: Condition, settings: FeaturesSection, obs_dim: int, act_dim: int, seed: int) -> None:
         # torch's float reductions give other last bits with other thread counts, so the count is a
@@ -132,6 +167,18 @@ class FeatureLearning:
                 return segments, steps
             round_ += 1
             results = more(round_, left)
+
+    def centroid_batches(self, center: np.ndarray, norm, generation: int) -> list[EpisodeBatch]:
+        """This generation's first centroid episodes, to run with its post-evaluation."""
+        return [self.centroid_batch(center, norm, generation, 0, self.needed)]
+
+    def after_generation(
+        self, first: list[EpisodeResults], more: Callable[[int, int], EpisodeResults], generation: int
+    ) -> tuple[dict[str, float], int]:
+        """The generation's feature metrics (learning first, in * conditions) and the environment
+        steps its centroid episodes cost; `more` as in centroid_data."""
+        segments, steps = self.centroid_data(first[0], more, generation)
+        return self.learn(segments, generation), steps
 
     def learn(self, segments: list[Trajectory], generation: int) -> dict[str, float]:
         """MSE on the centroid's fresh data, then (in * conditions) renew the buffer and train."""

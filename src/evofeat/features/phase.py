@@ -119,11 +119,11 @@ class FeatureLearning:
         self.buffer.freeze_capacity()
         self.extractor.set_standardization(self.buffer.all_observations())
 
-    def pretrain(self, start_epoch: int = 0, updates_done: int = 0, on_epoch: EpochCallback | None = None) -> int:
-        """Pre-train on the filled buffer, from `start_epoch` when resumed; returns the updates."""
+    def pretrain(self, start_epoch: int = 0, updates_done: int = 0, on_epoch: EpochCallback | None = None) -> None:
+        """Pre-train on the filled buffer, from `start_epoch` when resumed (on_epoch reports)."""
         s = self.settings
         rng = stream(self.seed, Purpose.FEATURE_TRAINING, 0)
-        return self.extractor.fit(self.buffer, s.pretrain_epochs, s.pretrain_max_updates, rng, start_epoch, updates_done, on_epoch)
+        self.extractor.fit(self.buffer, s.pretrain_epochs, s.pretrain_max_updates, rng, start_epoch, updates_done, on_epoch)
 
     # -- every generation ------------------------------------------------------------------------
 

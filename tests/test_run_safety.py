@@ -205,3 +205,19 @@ def test_plan_and_dry_run_estimate_without_writing_anything(tmp_path):
     assert dry.returncode == 0, dry.stderr
     assert "each of 3 seeds" in dry.stdout and "grid of 3 runs" in dry.stdout and "core-hours" in dry.stdout
     assert not (tmp_path / "exp").exists()
+
+
+def test_a_run_folder_half_made_by_another_process_is_not_taken_for_a_finished_one(tmp_path):
+    """Two experiment processes planning one grid: the other has made checkpoint/ and its temporary
+    config but not config.toml yet. Creating must then go on (exactly one process links config.toml)."""
+    from evofeat.config import load_config
+    from evofeat.store import RunExists
+
+    config = load_config(None, {}).resolved()
+    run = tmp_path / "walker2d-EtE-s1"
+    (run / "checkpoint").mkdir(parents=True)
+    (run / "config.toml.12345.tmp").write_text("being written")
+    store = RunStore.create(run, config)
+    assert store.load_config() == config
+    with pytest.raises(RunExists):
+        RunStore.create(run, config)

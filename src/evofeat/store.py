@@ -18,7 +18,7 @@ import tomli_w
 from evofeat.arrays import flatten, nest
 from evofeat.config import Config, build_config, read_toml
 from evofeat.errors import EvofeatError
-from evofeat.runlock import LOCK_FILE, RunHeld, RunLock
+from evofeat.runlock import RunHeld, RunLock
 
 FEATURE_COLUMNS = ("feature_mse_policy", "feature_mse_buffer", "feature_train_time")  # NaN without an extractor
 METRICS_COLUMNS = (
@@ -84,7 +84,7 @@ class RunStore:
         """A new run directory. config.toml appears whole and only once: of two processes creating
         the same run, one gets RunExists."""
         store = cls(path)
-        if store.path.exists() and any(p.name != LOCK_FILE for p in store.path.iterdir()):
+        if store.config_path.exists():  # a folder another process is creating has no config.toml yet
             raise RunExists(
                 f"run directory {store.path} already exists; continue it with "
                 f"`evofeat resume {store.path}` or choose another --out/--seed"

@@ -94,7 +94,7 @@ def test_sigint_during_pretraining_then_resume_gives_the_uninterrupted_run(tmp_p
     assert straight.returncode == 0, straight.stderr
     process = start("train", "--out", tmp_path / "b", *args)
     wait_for(lambda: "random-action episodes" in process.stdout.readline())
-    time.sleep(1.0)  # inside the random dataset or pre-training
+    time.sleep(0.3)  # inside the random dataset (600 episodes take seconds)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=120)
     run = tmp_path / "b" / "walker2d-StS-s1"

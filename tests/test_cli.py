@@ -145,3 +145,8 @@ def test_an_environment_of_your_own_by_module_and_id_on_every_worker(tmp_path):
     rows = RunStore(tmp_path / "reach_env_Reach-v0-AE-star-s1").read_metrics()
     assert rows and rows[-1]["steps"] >= 3000 and all(r["best_post_fitness"] <= 0 for r in rows)
     assert_one_line_error(evofeat("train", "--env", "no_such_module:X-v0", "--out", tmp_path), "no_such_module")
+
+
+def test_help_keeps_the_literal_experiment_table_name():
+    shown = evofeat("experiment", "--help")
+    assert shown.returncode == 0 and "optional [experiment] grid" in shown.stdout

@@ -302,7 +302,7 @@ def track(
 
 @app.command()
 def experiment(
-    file: Annotated[str, typer.Argument(help="experiment file or preset: a run config with an optional [experiment] grid")],
+    file: Annotated[str, typer.Argument(help="experiment file or preset: a run config with an optional \\[experiment] grid")],
     out: Annotated[Path, typer.Option(help="experiment folder: one run directory per env × condition × seed")],
     conditions: Annotated[Optional[str], typer.Option(help="replace the grid's conditions, e.g. EtE,StS*")] = None,
     seeds: Annotated[Optional[str], typer.Option(help="replace the grid's seeds, e.g. 1-5 or 1,3,7")] = None,

@@ -33,7 +33,7 @@ from evofeat.runs import read_runs, status_summary, status_table
 from evofeat.seeding import Purpose, episode_seeds
 from evofeat.store import RunStore, run_name
 from evofeat.signals import exit_status, stop_on_signals, stop_reason
-from evofeat.train import Trainer, budget_note, check_runnable, evaluator_spec, generation_steps_bound, pretraining_key
+from evofeat.train import Trainer, budget_note, check_runnable, evaluator_spec, pretraining_key
 
 app = typer.Typer(
     help="Evolution strategies for robot control with self-supervised feature extractors "
@@ -86,8 +86,9 @@ def train_loop(trainer: Trainer, store: RunStore, cache: PretrainedCache | None 
         f"budget {c.run.steps:,} steps  backend {c.parallel.backend} × {c.parallel.workers}",
         highlight=False,
     )
-    if trainer.steps == 0 and c.run.steps < generation_steps_bound(c):
-        console.print(budget_note(c), highlight=False)
+    note = budget_note(c)
+    if trainer.steps == 0 and note:
+        console.print(note, highlight=False)
     cached = cache.path(pretraining_key(c)[0]) if cache is not None else None
     if not trainer.features_ready and cached is not None and cached.is_file():
         console.print(f"{c.run.condition}: reusing the random-action dataset and pre-training in {cached.parent}", highlight=False)
@@ -189,7 +190,6 @@ def plan(
     flags = {("run", k): v for k, v in dict(env=env, condition=condition, steps=steps).items() if v is not None}
     flags.update(parallel_overrides(None, workers))
     config = load_config(preset, flags, set_ or []).resolved()
-    check_runnable(config)
     for line in describe(estimate(config), f"{config.run.env} {config.run.condition}"):
         console.print(line, highlight=False)
 
@@ -319,9 +319,10 @@ def experiment(
     """Run every env × condition × seed of the grid; started again, it skips finished runs and resumes the others."""
     if parallel_runs > 1 or workers_per_run is not None:
         workers = workers_per_run or workers or max(1, (os.cpu_count() or 1) // parallel_runs)
+    overrides = parallel_overrides(backend, workers, ray_address)
     if dry_run:
-        return grid_cost(file, conditions, seeds, parallel_overrides(backend, workers, ray_address), set_ or [], parallel_runs)
-    plan = plan_experiment(file, out, conditions, seeds, parallel_overrides(backend, workers, ray_address), set_ or [])
+        return grid_cost(file, conditions, seeds, overrides, set_ or [], parallel_runs)
+    plan = plan_experiment(file, out, conditions, seeds, overrides, set_ or [])
     grid = plan.grid
     console.print(
         f"experiment {out}: {len(grid.envs)} env × {len(grid.conditions)} conditions × {len(grid.seeds)} seeds "
@@ -352,22 +353,20 @@ def experiment(
 
 def grid_cost(file: str, conditions: str | None, seeds: str | None, overrides: dict, sets: list[str], at_once: int) -> None:
     """experiment --dry-run: one estimate per env × condition (seeds cost alike), summed."""
-    from evofeat.experiment import load_experiment
+    from evofeat.experiment import load_experiment, run_configs
     from evofeat.plan import describe, estimate
 
     base, grid = load_experiment(file, conditions, seeds, overrides, sets)
+    first_seed: dict[tuple[str, str], Config] = {}
+    for config in run_configs(base, grid, Path(base.run.out)):
+        first_seed.setdefault((config.run.env, config.run.condition), config)
     total_s = core_hours = 0.0
-    for env in grid.envs:
-        for condition in grid.conditions:
-            data = base.model_dump()
-            data["run"].update(env=env, condition=condition, seed=grid.seeds[0])
-            config = load_config(None, {(s, k): v for s, sec in data.items() for k, v in sec.items()}).resolved()
-            check_runnable(config)
-            cost = estimate(config)
-            for line in describe(cost, f"{env} {condition} (each of {len(grid.seeds)} seeds)"):
-                console.print(line, highlight=False)
-            total_s += cost.wall_s * len(grid.seeds)
-            core_hours += cost.core_hours * len(grid.seeds)
+    for (env, condition), config in first_seed.items():
+        cost = estimate(config)
+        for line in describe(cost, f"{env} {condition} (each of {len(grid.seeds)} seeds)"):
+            console.print(line, highlight=False)
+        total_s += cost.wall_s * len(grid.seeds)
+        core_hours += cost.core_hours * len(grid.seeds)
     console.print(
         f"grid of {len(grid)} runs: about {total_s / 3600 / at_once:,.1f} h with {at_once} run(s) at once, "
         f"{core_hours:,.1f} core-hours",

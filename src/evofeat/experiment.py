@@ -35,6 +35,7 @@ from evofeat.progress import ExperimentProgress
 from evofeat.records import record
 from evofeat.rollout.pool import WorkersUnavailable
 from evofeat.runs import ERROR_FILE, RunState, read_run
+from evofeat.signals import stop_on_signals
 from evofeat.store import RunExists, RunStore, run_name
 from evofeat.train import Trainer, check_runnable
 
@@ -191,14 +192,12 @@ def plan_experiment(
 
 
 def _created(run_dir: Path, config: Config) -> RunStore:
-    """The run's store, created unless it exists; another experiment process may create it
-    between our look and our write, which is as good."""
-    if not (run_dir / "config.toml").is_file():
-        try:
-            return RunStore.create(run_dir, config)
-        except RunExists:
-            pass
-    return RunStore.open(run_dir)
+    """The run's store, created unless it exists (or another experiment process creates it first,
+    which is as good)."""
+    try:
+        return RunStore.create(run_dir, config)
+    except RunExists:
+        return RunStore.open(run_dir)
 
 
 # -- running --------------------------------------------------------------------------------------
@@ -253,12 +252,9 @@ def run_at_once(plan: Plan, processes: int, progress: ExperimentProgress, poll_s
 
 def _take_runs(plan: Plan) -> None:
     """One of run_at_once's processes: quiet, and stopped by SIGTERM like the CLI."""
-    from evofeat.signals import stop_on_signals
-
     stop_on_signals()
-    quiet = Console(file=open(os.devnull, "w"))  # noqa: SIM115 - lives as long as the process
     try:
-        run_experiment(plan, ExperimentProgress(quiet, plan.states()))
+        run_experiment(plan, ExperimentProgress(Console(quiet=True), plan.states()))
     except KeyboardInterrupt:
         pass  # checkpoints stay; the parent reports
     except WorkersUnavailable as err:

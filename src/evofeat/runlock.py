@@ -38,7 +38,9 @@ class RunLock:
             except BlockingIOError:
                 if attempt == TRIES - 1:
                     os.close(fd)
-                    raise RunHeld(f"{self.path.parent} is being trained by {holder_text(self.path)}") from None
+                    text = _lock_text(self.path)
+                    by = f"another process ({text})" if text else "another process"
+                    raise RunHeld(f"{self.path.parent} is being trained by {by}") from None
                 time.sleep(0.05)
         os.ftruncate(fd, 0)
         os.write(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode())
@@ -58,12 +60,12 @@ class RunLock:
         self.release()
 
 
-def holder_text(lock_path: Path) -> str:
+def _lock_text(lock_path: Path) -> str:
+    """What the holder wrote ('pid 123 on host'); empty while it has not written yet."""
     try:
-        text = lock_path.read_text().strip()
+        return lock_path.read_text().strip()
     except OSError:
-        text = ""
-    return f"another process ({text})" if text else "another process"
+        return ""
 
 
 def holder(run_dir: str | os.PathLike[str]) -> str | None:
@@ -76,7 +78,7 @@ def holder(run_dir: str | os.PathLike[str]) -> str | None:
     try:
         fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
     except BlockingIOError:
-        return path.read_text().strip() or "another process"
+        return _lock_text(path) or "another process"
     finally:
         os.close(fd)  # also drops the shared lock just taken
     return None

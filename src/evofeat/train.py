@@ -94,17 +94,16 @@ def check_runnable(config: Config) -> tuple[int, int]:
     return dims
 
 
-def generation_steps_bound(config: Config) -> int:
-    """The most steps one generation's ES samples and post-evaluation can take: every episode
-    running to eval.max_steps. A run ends only after a whole generation."""
+def budget_note(config: Config) -> str | None:
+    """A line for a budget smaller than the most steps one generation's ES samples and
+    post-evaluation can take (every episode running to eval.max_steps): a run ends only after a
+    whole generation, so it may use more. None when the budget holds a generation."""
     c = config.resolved()
-    return (2 * c.es.sample_size * c.eval.episodes + c.eval.post_episodes) * int(c.eval.max_steps)
-
-
-def budget_note(config: Config) -> str:
-    c = config.resolved()
+    bound = (2 * c.es.sample_size * c.eval.episodes + c.eval.post_episodes) * int(c.eval.max_steps)
+    if c.run.steps >= bound:
+        return None
     return (
-        f"note: one generation can take up to {generation_steps_bound(c):,} steps "
+        f"note: one generation can take up to {bound:,} steps "
         f"({2 * c.es.sample_size} samples × {c.eval.episodes} episode(s) + {c.eval.post_episodes} post-evaluation "
         f"episodes, up to {c.eval.max_steps:,} steps each), more than the budget of {c.run.steps:,}; "
         "the run ends only after a whole generation, so it may use more"

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from evofeat.arrays import flatten, nest
 from evofeat.config import Condition, FeaturesSection, differences, fingerprint
 from evofeat.errors import EvofeatError
 from evofeat.features.buffer import EpisodeBuffer
@@ -27,9 +28,7 @@ from evofeat.features.extractors import EXTRACTORS, EpochCallback, ExtractorSett
 from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
 from evofeat.seeding import Purpose, episode_seeds, stream
-from evofeat.store import FEATURE_COLUMNS
-from evofeat.arrays import flatten, nest
-from evofeat.store import load_npz, save_npz_atomic
+from evofeat.store import FEATURE_COLUMNS, load_npz, save_npz_atomic
 
 Trajectory = tuple[np.ndarray, np.ndarray]
 MSE_BUFFER_SAMPLES = 2048  # feature_mse_buffer is estimated on this many samples of the buffer

@@ -4,6 +4,7 @@ for input that cannot run, resume that checks what it resumes, signals, the budg
 import os
 import re
 import signal
+import subprocess
 import time
 
 import numpy as np
@@ -14,7 +15,7 @@ from evofeat.runlock import RunLock
 from evofeat.store import RunStore
 
 from conftest import TINY_ARGS as TINY
-from conftest import assert_one_line_error, evofeat, start, wait_for
+from conftest import COMMAND, assert_one_line_error, evofeat, start, wait_for
 from conftest import metrics_without_time as comparable
 
 pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
@@ -221,3 +222,21 @@ def test_a_run_folder_half_made_by_another_process_is_not_taken_for_a_finished_o
     assert store.load_config() == config
     with pytest.raises(RunExists):
         RunStore.create(run, config)
+
+
+def test_a_run_started_under_nohup_keeps_ignoring_sighup(tmp_path):
+    """`nohup evofeat train … &`: SIGHUP is ignored from the start and must stay so; SIGTERM still
+    stops the run, and its resume command stays on one line whatever the width of the log."""
+    process = subprocess.Popen(
+        ["nohup", *COMMAND, *map(str, ["train", "--steps", 10_000_000, "--out", tmp_path, *TINY])],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ, COLUMNS="40"),
+    )
+    run = tmp_path / "walker2d-EtE-s1"
+    wait_for(lambda: RunStore(run).has_checkpoint())
+    process.send_signal(signal.SIGHUP)
+    time.sleep(1.0)
+    assert process.poll() is None, "SIGHUP stopped a run started under nohup"
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 143, err
+    assert f"continue with `evofeat resume {run}`" in err.splitlines()[-1], err  # not wrapped at 40 columns

@@ -43,7 +43,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 console = Console(soft_wrap=True)
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)  # a command in a message must stay on one line
 
 WorkersOpt = Annotated[Optional[int], typer.Option("--workers", "-w", help="worker processes (default: one per core)")]
 BackendOpt = Annotated[Optional[str], typer.Option("--backend", help="serial | processes | ray")]
@@ -68,7 +68,7 @@ def _options(
 
 
 def fail(message: str) -> None:
-    err_console.print(f"error: {message}", highlight=False, markup=False, soft_wrap=True)
+    err_console.print(f"error: {message}", highlight=False, markup=False)
     raise typer.Exit(2)
 
 
@@ -115,7 +115,7 @@ def train_loop(trainer: Trainer, store: RunStore, cache: PretrainedCache | None 
         err_console.print(
             f"error: {err}; the checkpoint of generation {trainer.es.generation} stays: continue with "
             f"`evofeat resume {store.path}` once workers can run (--ray-address local for a Ray on this machine)",
-            highlight=False, markup=False, soft_wrap=True,
+            highlight=False, markup=False,
         )
         raise typer.Exit(1) from None
     console.print(
@@ -406,5 +406,5 @@ def main() -> None:
     try:
         app()
     except EvofeatError as err:
-        err_console.print(f"error: {err}", highlight=False, markup=False, soft_wrap=True)
+        err_console.print(f"error: {err}", highlight=False, markup=False)
         sys.exit(2)

@@ -24,8 +24,11 @@ def _raise_stopped(signum: int, frame: object) -> None:
 
 
 def stop_on_signals() -> None:
+    """Handle SIGTERM and SIGHUP, except one this process was started ignoring: under `nohup`
+    SIGHUP must keep not stopping the run."""
     for sig in STOPPING_SIGNALS:
-        signal.signal(sig, _raise_stopped)
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            signal.signal(sig, _raise_stopped)
 
 
 def stop_reason(stop: KeyboardInterrupt) -> str:

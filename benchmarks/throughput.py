@@ -2,6 +2,10 @@
 
 (a) random actions in the raw environment, W processes in parallel, resets included;
 (b) a training run per condition with W workers of the chosen backend for the same number of steps;
+(r) the like-for-like baseline: every episode of (b)'s generations replayed in the raw environment
+    with the actions it took (same seeds, so the same physics: a standing walker's contacts cost
+    more than a random one's falls), W processes in parallel; training / replay is what evofeat
+    costs on top of the physics;
 (c) with W = 1 and 2: the scaling efficiency, throughput(2) / (2 x throughput(1)).
 All run in this invocation on the same cores, so their ratios are meaningful on a noisy machine.
 
@@ -52,12 +56,73 @@ def raw_throughput(env_id: str, steps: int, workers: int) -> tuple[float, float]
     return per_worker * workers / wall, per_worker * workers / episodes
 
 
+def replay_episodes(env_id: str, episodes: list[tuple[int, np.ndarray]]) -> float:
+    """Seconds to replay `episodes` (seed, actions) in the raw environment: reset with the seed,
+    then step the recorded actions."""
+    os.environ.update({k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
+    import evofeat  # noqa: F401
+    from evofeat.rollout.lockstep import make_env
+
+    env = make_env(env_id)
+    start = time.perf_counter()
+    for seed, actions in episodes:
+        env.reset(seed=seed)
+        for a in actions:
+            env.step(a)
+    return time.perf_counter() - start
+
+
+def replay_throughput(env_id: str, episodes: list[tuple[int, np.ndarray]], workers: int) -> float:
+    """Steps/s of replaying `episodes` on `workers` processes, shares balanced by steps."""
+    shares: list[list[tuple[int, np.ndarray]]] = [[] for _ in range(workers)]
+    loads = [0] * workers
+    for episode in sorted(episodes, key=lambda e: -len(e[1])):
+        i = loads.index(min(loads))
+        shares[i].append(episode)
+        loads[i] += len(episode[1])
+    with mp.get_context("spawn").Pool(workers) as pool:
+        pool.starmap(replay_episodes, [(env_id, share[:3]) for share in shares])  # warm-up
+        start = time.perf_counter()
+        pool.starmap(replay_episodes, [(env_id, share) for share in shares])
+        wall = time.perf_counter() - start
+    return sum(loads) / wall
+
+
+class Recording:
+    """A backend that keeps every policy-driven batch it runs, to replay them afterwards."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.workers, self.batches = inner, inner.workers, []
+
+    def evaluate(self, batch):
+        return self.evaluate_many([batch])[0]
+
+    def evaluate_many(self, batches):
+        self.batches.extend(b for b in batches if not b.random_actions)
+        return self.inner.evaluate_many(batches)
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def episodes(self) -> list[tuple[int, np.ndarray]]:
+        """(seed, actions) of every kept episode, by running its batch again with recording on
+        (each episode depends on its parameters, seed and normalisation alone)."""
+        from dataclasses import replace
+
+        out = []
+        for batch in self.batches:
+            recorded = self.inner.evaluate(replace(batch, record=True)).trajectories
+            out += [(int(seed), actions) for seed, (_, actions) in zip(batch.seeds, recorded)]
+        return out
+
+
 def training_throughput(env: str, condition: str, steps: int, workers: int, backend: str) -> dict[str, float]:
-    """Steps/s of the generations alone (the initial dataset and pre-training are timed apart)."""
+    """Steps/s of the generations alone (the initial dataset and pre-training are timed apart),
+    and of replaying their episodes in the raw environment."""
     from evofeat.config import load_config
     from evofeat.rollout import make_backend
     from evofeat.store import RunStore
-    from evofeat.train import Trainer, evaluator_spec
+    from evofeat.trainer import Trainer, evaluator_spec
 
     overrides = {
         ("run", "env"): env,
@@ -73,21 +138,26 @@ def training_throughput(env: str, condition: str, steps: int, workers: int, back
         store = RunStore.create(os.path.join(tmp, "run"), config.resolved())
         pool = make_backend(backend, evaluator_spec(config.resolved()), workers)
         try:
-            trainer = Trainer(config, store, backend=pool)
+            recording = Recording(pool)  # keeps no random-action batch: the dataset is not replayed
+            trainer = Trainer(config, store, backend=recording)
             start = time.perf_counter()
-            if trainer.features is not None:
-                trainer.pretrain(pool)
+            if not trainer.features_ready:
+                trainer.pretrain(recording, lambda *args: None)
             pretrained = time.perf_counter()
             steps_before = trainer.steps
             trainer.run()
             done = time.perf_counter()
+            episodes = recording.episodes()
         finally:
             pool.close()
         rows = store.read_metrics()
     generation_time = (done - pretrained) / len(rows)
     feature_time = float(np.nansum([r["feature_train_time"] for r in rows])) / len(rows)
+    replayed = sum(len(a) for _, a in episodes)
+    assert replayed == trainer.steps - steps_before, (replayed, trainer.steps - steps_before)
     return {
         "steps_per_s": (trainer.steps - steps_before) / (done - pretrained),
+        "replay_steps_per_s": replay_throughput(config.env_id, episodes, workers),
         "generations": len(rows),
         "pretrain_s": pretrained - start,
         "generation_s": generation_time,
@@ -118,15 +188,20 @@ def main() -> None:
     raw = {w: raw_throughput(env_id, args.steps, w) for w in counts}
     for w, (steps_per_s, length) in raw.items():
         print(f"(a) raw random actions, {w} processes: {steps_per_s:,.0f} steps/s (mean episode {length:.1f} steps)")
-    print("(b) training, generations only (pre-training timed apart); ratio: over raw with as many processes")
-    print(f"  {'condition':<10} {'workers':>7} {'steps/s':>9} {'ratio':>6} {'gens':>5} {'s/gen':>7} {'feat s/gen':>10} {'pretrain s':>10}")
+    print("(b) training, generations only (pre-training timed apart); /random: over (a) with as many processes;")
+    print("    replay: (r), its episodes replayed in the raw environment; /replay: training over replay")
+    print(
+        f"  {'condition':<10} {'workers':>7} {'steps/s':>9} {'/random':>7} {'replay':>9} {'/replay':>7} {'gens':>5} "
+        f"{'s/gen':>7} {'feat s/gen':>10} {'pretrain s':>10}"
+    )
     trained: dict[tuple[str, int], float] = {}
     for condition in conditions:
         for w in counts:
             r = training_throughput(args.env, condition, args.steps, w, args.backend)
             trained[condition, w] = r["steps_per_s"]
             print(
-                f"  {condition:<10} {w:7d} {r['steps_per_s']:9,.0f} {r['steps_per_s'] / raw[w][0]:6.3f} {r['generations']:5d} "
+                f"  {condition:<10} {w:7d} {r['steps_per_s']:9,.0f} {r['steps_per_s'] / raw[w][0]:7.3f} "
+                f"{r['replay_steps_per_s']:9,.0f} {r['steps_per_s'] / r['replay_steps_per_s']:7.3f} {r['generations']:5d} "
                 f"{r['generation_s']:7.3f} {r['feature_train_s']:10.3f} {r['pretrain_s']:10.1f}"
             )
     if {1, 2} <= set(counts):

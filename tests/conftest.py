@@ -11,7 +11,7 @@ import pytest
 
 from evofeat.config import load_config
 from evofeat.store import RunStore
-from evofeat.train import Trainer
+from evofeat.trainer import Trainer
 
 TINY = {
     ("run", "steps"): 700,

@@ -181,7 +181,7 @@ def test_reports_need_neither_the_trainer_nor_torch():
 
     code = (
         "import sys, evofeat.analysis.report, evofeat.runs; "
-        "assert 'torch' not in sys.modules and 'evofeat.train' not in sys.modules, sorted(sys.modules)"
+        "assert 'torch' not in sys.modules and 'evofeat.trainer' not in sys.modules, sorted(sys.modules)"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr[-2000:]

@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-import evofeat.experiment as experiment
+import evofeat.experiments as experiment
 from evofeat.errors import EvofeatError
-from evofeat.experiment import parse_conditions, parse_seeds, plan_experiment, run_experiment
+from evofeat.experiments import parse_conditions, parse_seeds, plan_experiment, run_experiment
 from evofeat.progress import ExperimentProgress
 from evofeat.runs import read_runs, status_table
 from evofeat.features.phase import FeatureLearning, PretrainedCache
 from evofeat.store import RunStore
-from evofeat.train import Trainer, pretraining_key
+from evofeat.trainer import Trainer, pretraining_key
 
 from conftest import CLOCK_COLUMNS, FEATURES, assert_one_line_error, evofeat, metrics_without_time
 
@@ -71,7 +71,7 @@ def test_seeds_conditions_and_grid_from_file_and_flags(experiment_file):
         parse_conditions("EtE,Foo")
     base, grid = experiment.load_experiment(experiment_file, seeds="3-4", sets=["es.sigma=0.05"])
     assert grid == experiment.Grid(("walker2d",), ("EtE", "StS"), (3, 4)) and base.es.sigma == 0.05
-    with pytest.raises(EvofeatError, match="--set run.seed"):
+    with pytest.raises(EvofeatError, match="run.seed cannot be set"):
         experiment.load_experiment(experiment_file, sets=["run.seed=3"])
     experiment_file.write_text(TINY_EXPERIMENT + "replicas = 3\n")
     with pytest.raises(EvofeatError, match="'replicas'"):

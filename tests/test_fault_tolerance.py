@@ -13,7 +13,7 @@ from conftest import TINY, metrics_without_time, train
 from evofeat.rollout import ProcessBackend
 from evofeat.config import load_config
 from evofeat.store import RunStore
-from evofeat.train import Trainer, evaluator_spec
+from evofeat.trainer import Trainer, evaluator_spec
 
 pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
 

@@ -7,7 +7,7 @@ from conftest import FEATURES
 from conftest import metrics_without_time as compared
 
 from evofeat.store import RunStore, load_npz
-from evofeat.train import Trainer
+from evofeat.trainer import Trainer
 
 
 def run(tmp_path, name, config, generations=None):
@@ -80,7 +80,7 @@ def test_resume_of_a_star_run_equals_the_uninterrupted_run(tmp_path, tiny_config
 def test_saved_agent_replays_with_the_features_it_was_evolved_with(tmp_path, tiny_config):
     from evofeat.agent import Agent
     from evofeat.rollout import SerialBackend
-    from evofeat.train import evaluator_spec
+    from evofeat.trainer import evaluator_spec
 
     config = tiny_config(run__condition="AE-FM*", **FEATURES)
     store, trainer, _ = run(tmp_path, "run", config)

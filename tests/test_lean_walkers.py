@@ -14,7 +14,7 @@ import pytest
 
 import evofeat  # noqa: F401  (registers the environments)
 from evofeat.store import RunStore
-from evofeat.train import Trainer
+from evofeat.trainer import Trainer
 
 WALKER = ("evofeat/Walker2DBullet-v0", "evofeat/Walker2DBulletRef-v0")
 CHEETAH = ("evofeat/HalfCheetahBullet-v0", "evofeat/HalfCheetahBulletRef-v0")

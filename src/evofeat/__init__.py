@@ -1,5 +1,28 @@
-"""evofeat: evolution strategies for robot control with self-supervised feature extractors."""
+"""evofeat: evolution strategies for robot control with self-supervised feature extractors.
+
+From Python: `evofeat.train`, `resume`, `load_run`, `experiment` and `report` (evofeat.api), the
+`Run` they return and its `Agent`. They are imported on first use, so a process that needs only
+the environments or the rollout workers never loads torch.
+"""
+
+from __future__ import annotations
+
+from typing import Any
 
 import evofeat.envs  # noqa: F401  (registers the evofeat/ gymnasium environments)
 
 __version__ = "0.1.0"
+__all__ = ["Agent", "Run", "experiment", "load_run", "report", "resume", "train", "__version__"]
+API = {"Run", "experiment", "load_run", "report", "resume", "train"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in API:
+        import importlib
+
+        return getattr(importlib.import_module("evofeat.api"), name)
+    if name == "Agent":
+        from evofeat.agent import Agent
+
+        return Agent
+    raise AttributeError(f"module 'evofeat' has no attribute {name!r}")

@@ -1,19 +1,25 @@
 """A saved agent (best.npz): the policy's parameters and everything it needs to act exactly as it
 was evolved: input normalisation and the numpy weights of its feature extractor.
 
-Stored as plain arrays (no pickle).
+Stored as plain arrays (no pickle). From Python an agent also acts one observation at a time
+(`reset`, `act`), carrying its extractor's window or LSTM state as the evaluator does, and
+evaluates itself on fresh episodes (`evaluate`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from evofeat.arrays import flatten, nest
 from evofeat.errors import EvofeatError
-from evofeat.nets.feature_kernels import ExtractorWeights
-from evofeat.rollout.lockstep import EpisodeBatch
+from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
+from evofeat.nets.mlp_policy import MLPPolicy
+from evofeat.nets.normalizer import normalize
+from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec, env_dimensions, make_env
+from evofeat.seeding import Purpose, episode_seeds
 
 EXTRACTOR = "extractor"  # the extractor's arrays are stored as extractor/NAME
 
@@ -29,6 +35,10 @@ class Agent:
     fitness: float
     generation: int
     extractor: ExtractorWeights | None = None
+    # how its episodes run (episode length, action noise, env options); not stored in best.npz,
+    # a run's config gives it (evofeat.api.Run.best_agent)
+    spec: EvaluatorSpec | None = field(default=None, compare=False, repr=False)
+    _acting: Any = field(default=None, init=False, compare=False, repr=False)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         arrays = {
@@ -82,3 +92,77 @@ class Agent:
             norm_inv_std=self.norm_inv_std,
             extractor=self.extractor,
         )
+
+    # -- from Python ------------------------------------------------------------------------
+
+    def evaluator_spec(self) -> EvaluatorSpec:
+        """The run's episode settings, or the environment's own episode length without noise."""
+        if self.spec is not None:
+            return self.spec
+        import gymnasium
+
+        steps = gymnasium.spec(self.env_id.rpartition(":")[2]).max_episode_steps
+        return EvaluatorSpec(env_id=self.env_id, hidden=self.hidden, max_steps=int(steps or 1000), action_noise=0.0)
+
+    def evaluate(self, episodes: int = 10, seed: int = 0, workers: int = 1, backend: str = "serial") -> np.ndarray:
+        """Returns of `episodes` fresh episodes, as `evofeat eval RUN --episodes N --seed S` gives
+        them: the episode seeds come from `seed`, not from the run's seed."""
+        return self.play(episodes, seed, workers, backend).returns
+
+    def play(
+        self, episodes: int, seed: int = 0, workers: int = 1, backend: str = "serial", ray_address: str | None = None
+    ) -> EpisodeResults:
+        """`evaluate` with each episode's steps too (what `evofeat eval` prints)."""
+        from evofeat.rollout import make_backend
+
+        if episodes < 1:
+            raise EvofeatError(f"episodes must be at least 1, got {episodes}")
+        runner = make_backend(backend, self.evaluator_spec(), max(1, min(workers, episodes)), ray_address)
+        try:
+            return runner.evaluate(self.episodes(episode_seeds(seed, Purpose.EVAL_EPISODES, 0, episodes)))
+        finally:
+            runner.close()
+
+    def reset(self) -> None:
+        """Forget the current episode: the next `act` starts a new one (its observation fills the
+        extractor's window, the forward model's state starts at zero)."""
+        self._acting = None
+
+    def act(self, obs: Any) -> np.ndarray:
+        """The action for one observation, clipped to the action space, as the evaluator computes
+        it (without the run's action noise). Call `reset` before each episode."""
+        obs = np.asarray(obs, dtype=np.float64).reshape(1, -1)
+        if self._acting is None:
+            self._acting = _Acting(self, obs)
+        return self._acting.act(obs)
+
+
+class _Acting:
+    """One episode's state of an agent acting step by step: its kernel and policy layers."""
+
+    ROW = np.zeros(1, dtype=np.intp)
+
+    def __init__(self, agent: Agent, first_obs: np.ndarray) -> None:
+        env = make_env(agent.env_id, **dict(agent.spec.env_kwargs if agent.spec else ()))
+        try:
+            obs_dim, act_dim = env_dimensions(env)
+            self.low = env.action_space.low.ravel().astype(np.float64)
+            self.high = env.action_space.high.ravel().astype(np.float64)
+        finally:
+            env.close()
+        if first_obs.shape[1] != obs_dim:
+            raise EvofeatError(f"{agent.env_id} observations have {obs_dim} values, got {first_obs.shape[1]}")
+        self.kernel = make_kernel(agent.extractor, obs_dim)
+        policy = MLPPolicy(self.kernel.feature_dim, act_dim, agent.hidden)
+        self.layers = policy.layers(agent.params[None, :])
+        self.norm = (agent.norm_mean, agent.norm_inv_std)
+        self.kernel.start(first_obs)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        x = self.kernel.features(self.ROW, obs)
+        if self.norm[0] is not None:
+            x = normalize(x, *self.norm)
+        actions = MLPPolicy.forward_layers(self.layers, x)
+        np.clip(actions, self.low, self.high, out=actions)
+        self.kernel.acted(self.ROW, actions)
+        return actions[0].copy()

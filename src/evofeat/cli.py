@@ -5,8 +5,9 @@ Bad input ends with one line on stderr naming the value and what is allowed, exi
 
 from __future__ import annotations
 
-import os
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Optional
@@ -18,22 +19,14 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
-from evofeat import __version__
-from evofeat.agent import Agent
-from evofeat.config import Config, load_config
+from evofeat import __version__, api
+from evofeat.config import Config, load_config, parse_override
 from evofeat.envs import ENVIRONMENTS
 from evofeat.errors import EvofeatError
-from evofeat.experiment import plan_experiment, run_at_once, run_experiment
-from evofeat.features.phase import PretrainedCache
-from evofeat.progress import ExperimentProgress, TrainingProgress
-from evofeat.records import record
-from evofeat.rollout import make_backend
 from evofeat.rollout.pool import WorkersUnavailable
 from evofeat.runs import read_runs, status_summary, status_table
 from evofeat.seeding import Purpose, episode_seeds
-from evofeat.store import RunStore, run_name
 from evofeat.signals import exit_status, stop_on_signals, stop_reason
-from evofeat.train import Trainer, budget_note, check_runnable, evaluator_spec, pretraining_key
 
 app = typer.Typer(
     help="Evolution strategies for robot control with self-supervised feature extractors "
@@ -47,6 +40,7 @@ err_console = Console(stderr=True, soft_wrap=True)  # a command in a message mus
 
 WorkersOpt = Annotated[Optional[int], typer.Option("--workers", "-w", help="worker processes (default: one per core)")]
 BackendOpt = Annotated[Optional[str], typer.Option("--backend", help="serial | processes | ray")]
+TensorBoardOpt = Annotated[bool, typer.Option("--tensorboard", help="also write the metrics to RUN/tb/ (log.tensorboard)")]
 RayAddressOpt = Annotated[
     Optional[str], typer.Option("--ray-address", help="ray: cluster to join ('auto': the one this machine is in)")
 ]
@@ -72,58 +66,20 @@ def fail(message: str) -> None:
     raise typer.Exit(2)
 
 
-def parallel_overrides(backend: str | None, workers: int | None, ray_address: str | None = None) -> dict[tuple[str, str], Any]:
-    chosen = {"backend": backend, "workers": workers, "ray_address": ray_address}
-    return {("parallel", key): value for key, value in chosen.items() if value is not None}
+def sets_dict(sets: list[str] | None) -> dict[str, Any]:
+    """--set texts as the API's overrides ("section.key": value)."""
+    return {f"{section}.{name}": value for section, name, value in map(parse_override, sets or [])}
 
 
-def train_loop(trainer: Trainer, store: RunStore, cache: PretrainedCache | None = None) -> None:
-    """Run to the budget with a progress line; on Ctrl-C, SIGTERM or SIGHUP the last checkpoint
-    stays and we say how to go on."""
-    c = trainer.config
-    console.print(
-        f"run {store.path}  env {c.run.env}  condition {c.run.condition}  seed {c.run.seed}  "
-        f"budget {c.run.steps:,} steps  backend {c.parallel.backend} × {c.parallel.workers}",
-        highlight=False,
-    )
-    note = budget_note(c)
-    if trainer.steps == 0 and note:
-        console.print(note, highlight=False)
-    cached = cache.path(pretraining_key(c)[0]) if cache is not None else None
-    if not trainer.features_ready and cached is not None and cached.is_file():
-        console.print(f"{c.run.condition}: reusing the random-action dataset and pre-training in {cached.parent}", highlight=False)
-    elif not trainer.features_ready:
-        f = c.features
-        console.print(
-            f"{c.run.condition}: collecting {f.random_episodes:,} random-action episodes, then pre-training "
-            f"for {f.pretrain_epochs} epochs" + (f" (at most {f.pretrain_max_updates:,} updates)" if f.pretrain_max_updates else ""),
-            highlight=False,
-        )
+@contextmanager
+def exit_on_stop() -> Iterator[None]:
+    """The API has said how to go on after a stop; here the stop becomes the exit status."""
     try:
-        with TrainingProgress(console, c.run.steps, trainer.steps) as progress:
-            trainer.run(progress, progress.phase)
+        yield
     except KeyboardInterrupt as stop:
-        if not store.has_checkpoint():
-            where = "before the first checkpoint; start it again from the beginning with"
-        elif not trainer.features_ready:
-            where = "during pre-training; go on from its last checkpoint (at most run.pretrain_checkpoint_s old) with"
-        else:
-            where = f"after generation {trainer.es.generation}; continue with"
-        err_console.print(f"{stop_reason(stop)} {where} `evofeat resume {store.path}`", highlight=False)
         raise typer.Exit(exit_status(stop)) from None
-    except WorkersUnavailable as err:
-        err_console.print(
-            f"error: {err}; the checkpoint of generation {trainer.es.generation} stays: continue with "
-            f"`evofeat resume {store.path}` once workers can run (--ray-address local for a Ray on this machine)",
-            highlight=False, markup=False,
-        )
+    except WorkersUnavailable:
         raise typer.Exit(1) from None
-    console.print(
-        f"done: {trainer.es.generation} generations, {trainer.steps:,} steps, "
-        f"best post-evaluated fitness {trainer.best_post_fitness:.2f}",
-        highlight=False,
-    )
-    console.print(f"run directory: {store.path}  (metrics.csv, best.npz, checkpoint/)", highlight=False)
 
 
 @app.command()
@@ -146,7 +102,7 @@ def envs() -> None:
 @app.command()
 def train(
     preset: Annotated[Optional[str], typer.Argument(help="TOML config or shipped preset, e.g. presets/quick/walker2d.toml")] = None,
-    env: Annotated[Optional[str], typer.Option(help="short name (see `evofeat envs`) or gymnasium id")] = None,
+    env: Annotated[Optional[str], typer.Option(help="short name (see `evofeat envs`), gymnasium id or module:id")] = None,
     condition: Annotated[Optional[str], typer.Option(help="EtE, AE, AE-FM, StS, FStS (with * for continuous training)")] = None,
     steps: Annotated[Optional[int], typer.Option(help="budget of environment steps")] = None,
     seed: Annotated[Optional[int], typer.Option(help="run seed")] = None,
@@ -155,20 +111,28 @@ def train(
     workers: WorkersOpt = None,
     backend: BackendOpt = None,
     ray_address: RayAddressOpt = None,
+    tensorboard: TensorBoardOpt = False,
     pretrained: Annotated[
         Optional[Path], typer.Option(help="folder of pre-trained extractors to reuse, or to fill (e.g. EXPERIMENT/pretrained)")
     ] = None,
 ) -> None:
-    """Train one run (env × condition × seed) into OUT/ENV-CONDITION-sSEED."""
-    flags = {("run", k): v for k, v in dict(env=env, condition=condition, steps=steps, seed=seed, out=out).items() if v is not None}
-    flags.update(parallel_overrides(backend, workers, ray_address))
-    config = load_config(preset, flags, set_ or []).resolved()
-    check_runnable(config)
-    store = RunStore.create(Path(config.run.out) / run_name(config), config)
-    cache = PretrainedCache(pretrained) if pretrained is not None else None
-    with store.lock():
-        record(store.path, "train")
-        train_loop(Trainer(config, store, cache=cache), store, cache)
+    """Train one run (env × condition × seed) into OUT/ENV-CONDITION-sSEED (StS* runs: ENV-StS-star-sSEED).
+
+    Examples:
+
+    evofeat train presets/quick/walker2d.toml --out runs
+
+    evofeat train presets/paper/walker2d.toml --condition 'StS*' --seed 3 --set features.device=cuda
+
+    evofeat train --env mypackage.envs:Reacher-v0 --condition AE --steps 200000
+    """
+    overrides = {"log.tensorboard": True} if tensorboard else {}
+    overrides.update(sets_dict(set_))
+    with exit_on_stop():
+        api.train(
+            preset, out=out, overrides=overrides, progress=console, pretrained=pretrained, env=env, condition=condition,
+            steps=steps, seed=seed, workers=workers, backend=backend, ray_address=ray_address,
+        )
 
 
 @app.command()
@@ -187,9 +151,8 @@ def plan(
     """
     from evofeat.plan import describe, estimate
 
-    flags = {("run", k): v for k, v in dict(env=env, condition=condition, steps=steps).items() if v is not None}
-    flags.update(parallel_overrides(None, workers))
-    config = load_config(preset, flags, set_ or []).resolved()
+    changes = api.settings(sets_dict(set_), env=env, condition=condition, steps=steps, workers=workers)
+    config = load_config(preset, changes).resolved()
     for line in describe(estimate(config), f"{config.run.env} {config.run.condition}"):
         console.print(line, highlight=False)
 
@@ -203,24 +166,16 @@ def resume(
     ray_address: RayAddressOpt = None,
 ) -> None:
     """Continue a stopped run from its last checkpoint; the numbers are those of a run that never
-    stopped. A run stopped before its first checkpoint starts again from the beginning."""
-    store = RunStore.open(run_dir)
-    with store.lock():
-        recorded = store.load_config()
-        data = recorded.model_dump()
-        for (section, key), value in parallel_overrides(backend, workers, ray_address).items():
-            data[section][key] = value
-        if steps is not None:
-            data["run"]["steps"] = steps
-        config = load_config(None, {(s, k): v for s, sec in data.items() for k, v in sec.items()})
-        trainer = Trainer(config, store)  # refuses a checkpoint made under other settings
-        if config.run.steps != recorded.run.steps:
-            store.save_config(recorded.model_copy(update={"run": recorded.run.model_copy(update={"steps": config.run.steps})}))
-        if trainer.finished:
-            console.print(f"{run_dir} already finished: {trainer.steps:,} of {config.run.steps:,} steps (raise --steps to go on)")
-            return
-        record(store.path, "resume")
-        train_loop(trainer, store)
+    stopped. A run stopped before its first checkpoint starts again from the beginning.
+
+    Examples:
+
+    evofeat resume runs/walker2d-StS-star-s1
+
+    evofeat resume runs/walker2d-EtE-s1 --steps 2000000 --workers 8
+    """
+    with exit_on_stop():
+        api.resume(run_dir, steps, progress=console, workers=workers, backend=backend, ray_address=ray_address)
 
 
 def print_episodes(returns: np.ndarray, steps: np.ndarray) -> None:
@@ -236,19 +191,16 @@ def eval_(
     workers: WorkersOpt = None,
     backend: BackendOpt = None,
 ) -> None:
-    """Re-evaluate a run's best agent on fresh episodes and print mean and std of the return."""
-    store = RunStore.open(run_dir)
-    config: Config = store.load_config()
-    agent = Agent.from_arrays(store.load_best())
-    chosen = backend or config.parallel.backend
-    runner = make_backend(
-        chosen, evaluator_spec(config), min(workers or int(config.parallel.workers), episodes),
-        config.parallel.ray_address, config.parallel.lost_workers_timeout_s,
+    """Re-evaluate a run's best agent on fresh episodes and print mean and std of the return.
+
+    Example: evofeat eval runs/walker2d-EtE-s1 --episodes 20 --seed 7
+    """
+    run = api.load_run(run_dir)
+    config = run.config
+    agent = run.best_agent()
+    results = agent.play(
+        episodes, seed, workers or int(config.parallel.workers), backend or config.parallel.backend, config.parallel.ray_address
     )
-    try:
-        results = runner.evaluate(agent.episodes(episode_seeds(seed, Purpose.EVAL_EPISODES, 0, episodes)))
-    finally:
-        runner.close()
     print_episodes(results.returns, results.steps)
     console.print(
         f"{agent.env_id} {agent.condition} (generation {agent.generation}): mean return "
@@ -271,10 +223,8 @@ def replay(
 
     if out is not None:
         check_animation_path(out)
-    store = RunStore.open(run_dir)
-    config = store.load_config()
-    agent = Agent.from_arrays(store.load_best())
-    spec = replace(evaluator_spec(config), render_mode="rgb_array" if out is not None else None)
+    agent = api.load_run(run_dir).best_agent()
+    spec = replace(agent.evaluator_spec(), render_mode="rgb_array" if out is not None else None)
     result = play(agent, spec, episode_seeds(seed, Purpose.EVAL_EPISODES, 0, episodes), every=every)
     print_episodes(result.returns, result.steps)
     if out is not None:
@@ -315,24 +265,28 @@ def experiment(
         Optional[int], typer.Option(min=1, help="workers of each run (default: --workers, or the cores / --parallel-runs)")
     ] = None,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="print what the grid would cost and stop")] = False,
+    tensorboard: TensorBoardOpt = False,
 ) -> None:
-    """Run every env × condition × seed of the grid; started again, it skips finished runs and resumes the others."""
-    if parallel_runs > 1 or workers_per_run is not None:
-        workers = workers_per_run or workers or max(1, (os.cpu_count() or 1) // parallel_runs)
-    overrides = parallel_overrides(backend, workers, ray_address)
+    """Run every env × condition × seed of the grid; started again, it skips finished runs and resumes the others.
+
+    Examples:
+
+    evofeat experiment presets/experiments/walker2d-figure2.toml --out experiments/fig2
+
+    evofeat experiment presets/paper/walker2d.toml --conditions EtE,StS* --seeds 1-10 --parallel-runs 4 --out exp
+
+    evofeat experiment presets/paper/walker2d.toml --out exp --dry-run
+    """
+    overrides = {"log.tensorboard": True} if tensorboard else {}
+    overrides.update(sets_dict(set_))
     if dry_run:
-        return grid_cost(file, conditions, seeds, overrides, set_ or [], parallel_runs)
-    plan = plan_experiment(file, out, conditions, seeds, overrides, set_ or [])
-    grid = plan.grid
-    console.print(
-        f"experiment {out}: {len(grid.envs)} env × {len(grid.conditions)} conditions × {len(grid.seeds)} seeds "
-        f"= {len(grid)} runs  ({', '.join(grid.conditions)}; seeds {', '.join(map(str, grid.seeds))})"
-        + (f"; {parallel_runs} at once with {workers} workers each" if parallel_runs > 1 else ""),
-        highlight=False,
-    )
+        workers = api.run_workers(parallel_runs, workers_per_run, workers)
+        return grid_cost(file, conditions, seeds, api.settings(overrides, workers=workers, backend=backend), parallel_runs)
     try:
-        with ExperimentProgress(console, plan.states()) as progress:
-            runs = run_at_once(plan, parallel_runs, progress) if parallel_runs > 1 else run_experiment(plan, progress)
+        runs = api.experiment(
+            file, out=out, conditions=conditions, seeds=seeds, overrides=overrides, parallel_runs=parallel_runs,
+            workers_per_run=workers_per_run, progress=console, workers=workers, backend=backend, ray_address=ray_address,
+        )
     except KeyboardInterrupt as stop:
         err_console.print(f"{stop_reason(stop)}; run the same command again to continue (see `evofeat status {out}`)")
         raise typer.Exit(exit_status(stop)) from None
@@ -342,21 +296,17 @@ def experiment(
         )
         raise typer.Exit(1) from None
     failed = [r for r in runs if r.status == "failed"]
-    running = [r for r in runs if r.status == "running"]
-    console.print(f"{sum(r.finished for r in runs)} of {len(runs)} runs finished; `evofeat report {out}` makes the figures", highlight=False)
-    if running:
-        console.print(f"{len(running)} run(s) left to the other process(es) training them: {', '.join(r.path.name for r in running)}", highlight=False)
     if failed:
         err_console.print(f"{len(failed)} run(s) failed: {', '.join(r.path.name for r in failed)} (their error.txt says why)")
         raise typer.Exit(1)
 
 
-def grid_cost(file: str, conditions: str | None, seeds: str | None, overrides: dict, sets: list[str], at_once: int) -> None:
+def grid_cost(file: str, conditions: str | None, seeds: str | None, overrides: dict, at_once: int) -> None:
     """experiment --dry-run: one estimate per env × condition (seeds cost alike), summed."""
-    from evofeat.experiment import load_experiment, run_configs
+    from evofeat.experiments import load_experiment, run_configs
     from evofeat.plan import describe, estimate
 
-    base, grid = load_experiment(file, conditions, seeds, overrides, sets)
+    base, grid = load_experiment(file, conditions, seeds, overrides)
     first_seed: dict[tuple[str, str], Config] = {}
     for config in run_configs(base, grid, Path(base.run.out)):
         first_seed.setdefault((config.run.env, config.run.condition), config)
@@ -390,12 +340,13 @@ def report(
     x: Annotated[
         str, typer.Option("--x", help="curves against all environment steps (steps) or the ES samples' only (es-steps)")
     ] = "steps",
+    formats: Annotated[str, typer.Option("--format", help="figure formats, comma-separated: png, pdf, svg")] = "png",
 ) -> None:
-    """Figures (curves, mse), Mann–Whitney U tests and report.md / report.html of an experiment."""
-    from evofeat.analysis.report import write_report
+    """Figures (curves, mse), Mann–Whitney U tests and report.md / report.html of an experiment.
 
-    written = write_report(folder, out or folder / "report", allow_mixed=allow_mixed, x=x)
-    for path in written:
+    Example: evofeat report experiments/fig2 --format png,pdf
+    """
+    for path in api.report(folder, out, formats=formats, allow_mixed=allow_mixed, x=x):
         console.print(f"wrote {path}", highlight=False)
 
 

@@ -1,16 +1,18 @@
 """Validated run configuration: TOML presets, `--set section.key=value` overrides, resolution.
 
-Sections: [run] [env] [es] [policy] [eval] [features] [parallel] (DESIGN §8). Input is validated
+Sections: [run] [env] [es] [policy] [eval] [features] [parallel] [log] (DESIGN §8). Input is validated
 once here; the rest of evofeat trusts these models. Also here: comparing settings (`differences`,
 `fingerprint`), for the messages that refuse a run or a cache made under other ones.
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import os
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -135,6 +137,12 @@ class ParallelSection(_Section):
     )
 
 
+class LogSection(_Section):
+    """Where a run's metrics go besides metrics.csv; never changes the numbers."""
+
+    tensorboard: bool = Field(False, description="write every metrics column to RUN/tb/ (needs evofeat[tb])")
+
+
 class FeaturesSection(_Section):
     """Feature learning (DESIGN §4–5); ignored by EtE."""
 
@@ -171,6 +179,7 @@ class Config(_Section):
     eval: EvalSection = EvalSection()
     features: FeaturesSection = FeaturesSection()
     parallel: ParallelSection = ParallelSection()
+    log: LogSection = LogSection()
 
     @property
     def env_id(self) -> str:
@@ -223,18 +232,26 @@ def _section_keys(section: str) -> list[str]:
     return list(field.annotation.model_fields) if field is not None else []
 
 
+def setting_key(key: str, context: str = "") -> tuple[str, str]:
+    """'es.sample_size' -> ('es', 'sample_size'), checked against the sections and their keys;
+    `context` (e.g. the --set text) goes into the messages."""
+    section, dot, name = key.strip().partition(".")
+    where = f" in {context}" if context else ""
+    if not dot or not name:
+        raise EvofeatError(f"bad setting {key.strip()!r}{where}: expected section.key, e.g. es.sample_size")
+    if section not in Config.model_fields:
+        raise EvofeatError(f"unknown section {section!r}{where}: use one of {', '.join(Config.model_fields)}")
+    if name not in _section_keys(section):
+        raise EvofeatError(f"unknown setting {key.strip()!r}: [{section}] has {', '.join(_section_keys(section))}")
+    return section, name
+
+
 def parse_override(text: str) -> tuple[str, str, Any]:
     """'es.sample_size=10' -> ('es', 'sample_size', 10); the value is read as TOML, else as a string."""
     key, sep, raw = text.partition("=")
-    section, dot, name = key.strip().partition(".")
-    if not sep or not dot or not name:
+    if not sep or "." not in key:
         raise EvofeatError(f"bad --set {text!r}: expected section.key=value, e.g. es.sample_size=10")
-    if section not in Config.model_fields:
-        raise EvofeatError(f"unknown section {section!r} in --set {text!r}: use one of {', '.join(Config.model_fields)}")
-    if name not in _section_keys(section):
-        raise EvofeatError(
-            f"unknown setting {key.strip()!r}: [{section}] has {', '.join(_section_keys(section))}"
-        )
+    section, name = setting_key(key, f"--set {text!r}")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
@@ -274,13 +291,17 @@ def read_toml(path: Path) -> dict[str, Any]:
 
 
 def load_config(
-    preset: str | os.PathLike[str] | None = None,
+    preset: str | os.PathLike[str] | Mapping[str, Any] | None = None,
     overrides: dict[tuple[str, str], Any] | None = None,
     sets: list[str] | None = None,
 ) -> Config:
-    """Defaults < preset file < `overrides` (CLI flags) < `sets` (--set, applied last)."""
-    data: dict[str, Any] = read_toml(resolve_preset_path(preset)) if preset is not None else {}
-    data.pop("experiment", None)  # the grid of `evofeat experiment` (evofeat.experiment): not a run setting
+    """Defaults < preset (a TOML file, a shipped preset's name, or the same tables as a dict) <
+    `overrides` (CLI flags, API keywords) < `sets` (--set, applied last)."""
+    if isinstance(preset, Mapping):
+        data: dict[str, Any] = copy.deepcopy(dict(preset))
+    else:
+        data = read_toml(resolve_preset_path(preset)) if preset is not None else {}
+    data.pop("experiment", None)  # the grid of `evofeat experiment` (evofeat.experiments): not a run setting
     changes = dict(overrides or {})
     for text in sets or []:
         section, name, value = parse_override(text)

@@ -58,7 +58,7 @@ class Estimate:
 
 def estimate(config: Config, calibration_s: float = CALIBRATION_S) -> Estimate:
     """Measure and extrapolate (see the module docstring); nothing is written."""
-    from evofeat.train import Trainer, evaluator_spec
+    from evofeat.trainer import Trainer, evaluator_spec
 
     c = config.resolved()
     with tempfile.TemporaryDirectory() as tmp:

@@ -12,9 +12,9 @@ import time
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, Progress, TextColumn
 
-from evofeat.runs import ERROR_FILE, RunState
+from evofeat.runs import ERROR_FILE, RunState, compact_steps
 
 
 class Throttle:
@@ -33,41 +33,61 @@ class Throttle:
         return False
 
 
+BAR_WIDTH = 10  # the terminal's bar beside the training line
+
+
 class TrainingProgress:
-    """Context manager; call it with each generation's metrics row."""
+    """Context manager; call it with each generation's metrics row.
+
+    The line always has the generation, steps / budget, the best post-evaluated fitness, steps/s
+    and the time left; the generation's post-evaluation, the extractor's MSE and its training time
+    follow where the terminal is wide enough (always in a log). Steps/s and the time left are
+    measured from this process's first generation, so pre-training does not skew them.
+    """
 
     def __init__(self, console: Console, budget: int, steps_done: int, log_every_s: float = 5.0) -> None:
         self.console = console
         self.budget = budget
         self._log = Throttle(log_every_s)
-        self._start_steps = steps_done
-        self._start = time.perf_counter()
+        self._first: tuple[float, int] | None = None  # (time, steps) at this process's first generation
+        self._start = (time.perf_counter(), steps_done)
         self._progress: Progress | None = None
         self._phases: dict[str, Any] = {}  # phase name -> its bar
         self._phase_start: dict[str, float] = {}
         if console.is_terminal:
             self._progress = Progress(
                 TextColumn("{task.description}"),
-                BarColumn(),
-                TimeRemainingColumn(),
+                BarColumn(bar_width=BAR_WIDTH),
                 console=console,
                 transient=False,
             )
             self._task = self._progress.add_task(self._describe(None), total=budget, completed=steps_done)
 
+    def _rate(self, steps: int) -> float:
+        """Steps per second since the first generation of this process (since the start before it)."""
+        now = time.perf_counter()
+        since, done = self._first if self._first is not None and steps > self._first[1] else self._start
+        return (steps - done) / (now - since) if now > since and steps > done else 0.0
+
     def _describe(self, row: dict[str, Any] | None) -> str:
         if row is None:
-            return "gen     0  starting workers…"
-        elapsed = time.perf_counter() - self._start
-        rate = (row["steps"] - self._start_steps) / elapsed if elapsed > 0 else 0.0
-        mse = row.get("feature_mse_policy", math.nan)
-        return (
-            f"gen {int(row['generation']):5d}  steps {int(row['steps']):,}/{self.budget:,}  "
-            f"best {row['best_post_fitness']:9.2f}  gen-post {row['gen_post_fitness']:9.2f}  "
-            + ("" if math.isnan(mse) else f"mse {mse:.4f}  ")
-            + (f"train {row['feature_train_time']:.1f}s  " if row.get("feature_train_time", 0) > 0 else "")
-            + f"{rate:,.0f} steps/s"
+            return "gen 0  starting workers…"
+        steps = int(row["steps"])
+        rate = self._rate(steps)
+        left = max(self.budget - steps, 0) / rate if rate > 0 else math.inf
+        line = (
+            f"gen {int(row['generation'])}  {compact_steps(steps)}/{compact_steps(self.budget)}  "
+            f"best {row['best_post_fitness']:.1f}  {rate:,.0f} steps/s  ETA {_duration(left)}"
         )
+        mse = row.get("feature_mse_policy", math.nan)
+        extras = [f"gen-post {row['gen_post_fitness']:.1f}"]
+        extras += [] if math.isnan(mse) else [f"mse {mse:.4f}"]
+        extras += [f"train {row['feature_train_time']:.1f}s"] if row.get("feature_train_time", 0) > 0 else []
+        width = self.console.width - BAR_WIDTH - 1 if self._progress is not None else math.inf
+        for extra in extras:
+            if len(line) + 2 + len(extra) <= width:
+                line += "  " + extra
+        return line
 
     def phase(self, name: str, text: str, done: int, total: int) -> None:
         """A phase before the first generation (Trainer.run's on_phase): a bar of its own on a
@@ -90,6 +110,8 @@ class TrainingProgress:
         return self
 
     def __call__(self, row: dict[str, Any]) -> None:
+        if self._first is None:
+            self._first = (time.perf_counter(), int(row["steps"]))
         if self._progress is not None:
             self._progress.update(self._task, completed=min(row["steps"], self.budget), description=self._describe(row))
             return

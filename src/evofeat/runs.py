@@ -82,7 +82,8 @@ def read_runs(folder: str | os.PathLike[str]) -> list[RunState]:
 # -- status ---------------------------------------------------------------------------------------
 
 
-def _compact(steps: int) -> str:
+def compact_steps(steps: int) -> str:
+    """1234567 -> '1.23M': steps in few characters, for tables and progress lines."""
     for unit, size in (("M", 1_000_000), ("k", 1_000)):
         if steps >= size:
             return f"{steps / size:.3g}{unit}"
@@ -98,7 +99,7 @@ def _cell(run: RunState | None) -> str:
         return ""
     best = "" if math.isnan(run.best) else f"{run.best:.1f}\n"
     over = f" +{run.overshoot:.0%}" if run.overshoot >= OVERSHOOT_SHOWN else ""
-    return f"{best}{_compact(run.steps)}/{_compact(run.config.run.steps)}{over} {MARKS[run.status]}"
+    return f"{best}{compact_steps(run.steps)}/{compact_steps(run.config.run.steps)}{over} {MARKS[run.status]}"
 
 
 def status_table(runs: list[RunState]) -> Table:

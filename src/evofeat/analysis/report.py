@@ -155,7 +155,7 @@ def _comparison_row(a: str, b: str, s: Comparison) -> list[str]:
     ]
 
 
-def _env_section(env: EnvReport, image: Callable[[str], str]) -> list[str]:
+def _env_section(env: EnvReport, image: Callable[[str], str], fmt: str) -> list[str]:
     replications = ", ".join(f"{c} {len(runs)}" for c, runs in env.runs.items())
     lines = [
         f"## {env.env}",
@@ -163,7 +163,7 @@ def _env_section(env: EnvReport, image: Callable[[str], str]) -> list[str]:
         f"Budget: {' and '.join(f'{b:,}' for b in env.budgets)} environment steps per run. "
         f"Replications: {replications}.",
         "",
-        f"![best fitness so far, {env.env}]({image(curves_file(env.env))})",
+        f"![best fitness so far, {env.env}]({image(curves_file(env.env, fmt))})",
         "",
         "### Final performance",
         "",
@@ -178,7 +178,7 @@ def _env_section(env: EnvReport, image: Callable[[str], str]) -> list[str]:
         lines += _table(header, [_comparison_row(a, b, s) for a, b, s in env.comparisons])
         lines += _reachability([s for _, _, s in env.comparisons])
     if env.mse:
-        lines += ["### Feature extractor MSE", "", f"![extractor MSE, {env.env}]({image(mse_file(env.env))})", ""]
+        lines += ["### Feature extractor MSE", "", f"![extractor MSE, {env.env}]({image(mse_file(env.env, fmt))})", ""]
         lines += _table(
             ["condition", *(f"median at {stage}" for stage in STAGES)],
             [[c, *(_median(v) for v in values)] for c, values in env.mse.items()],
@@ -216,7 +216,7 @@ def _reachability(comparisons: list[Comparison]) -> list[str]:
     return [f"With these group sizes p < {ALPHA} cannot be reached: the smallest possible p is ({sizes}). Run more seeds.", ""]
 
 
-def markdown(report: Report, image: Callable[[str], str]) -> str:
+def markdown(report: Report, image: Callable[[str], str], fmt: str = "png") -> str:
     """The report page; `image(name)` gives the reference of a figure (a file name, a data URI)."""
     lines = [
         f"# evofeat report: {report.folder}",
@@ -235,26 +235,42 @@ def markdown(report: Report, image: Callable[[str], str]) -> str:
             [[r.path.name, r.status, f"{r.steps:,}", f"{r.config.run.steps:,}", r.error or ""] for r in left_out],
         )
     for env in report.envs:
-        lines += _env_section(env, image)
+        lines += _env_section(env, image, fmt)
     return "\n".join(lines)
 
 
-def curves_file(env: str) -> str:
-    return f"curves-{env.replace('/', '_')}.png"
+FORMATS = ("png", "pdf", "svg")
+PAGE_FORMATS = ("png", "svg")  # what report.md and report.html can show
+MIME = {"png": "image/png", "svg": "image/svg+xml"}
 
 
-def mse_file(env: str) -> str:
-    return f"mse-{env.replace('/', '_')}.png"
+def curves_file(env: str, fmt: str = "png") -> str:
+    return f"curves-{env.replace('/', '_')}.{fmt}"
 
 
-def html(report: Report, out: Path) -> str:
+def mse_file(env: str, fmt: str = "png") -> str:
+    return f"mse-{env.replace('/', '_')}.{fmt}"
+
+
+def check_formats(formats: list[str]) -> list[str]:
+    """The figure formats asked for, checked, with the one the report pages show first: PNG
+    (or SVG) is written too when only PDF is asked for."""
+    chosen = [f.strip().lower().lstrip(".") for f in formats if f.strip()]
+    bad = [f for f in chosen if f not in FORMATS]
+    if bad or not chosen:
+        raise EvofeatError(f"unknown figure format {bad[0] if bad else ''!r}: use {', '.join(FORMATS)} (comma-separated)")
+    page = next((f for f in chosen if f in PAGE_FORMATS), "png")
+    return [page, *(f for f in dict.fromkeys(chosen) if f != page)]
+
+
+def html(report: Report, out: Path, fmt: str = "png") -> str:
     """The same page as report.md with its figures embedded: one file to send or archive."""
     from markdown_it import MarkdownIt
 
     def embedded(name: str) -> str:
-        return "data:image/png;base64," + base64.b64encode((out / name).read_bytes()).decode()
+        return f"data:{MIME[fmt]};base64," + base64.b64encode((out / name).read_bytes()).decode()
 
-    body = MarkdownIt("commonmark").enable("table").render(markdown(report, embedded))
+    body = MarkdownIt("commonmark").enable("table").render(markdown(report, embedded, fmt))
     style = (
         "body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:collapse}"
         "td,th{border:1px solid #ccc;padding:2px 6px}img{max-width:100%}"
@@ -264,19 +280,26 @@ def html(report: Report, out: Path) -> str:
 
 
 def write_report(
-    folder: str | os.PathLike[str], out: str | os.PathLike[str], allow_mixed: bool = False, x: str = "steps"
+    folder: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    allow_mixed: bool = False,
+    x: str = "steps",
+    formats: list[str] | None = None,
 ) -> list[Path]:
-    """Figures, report.md and report.html of the experiment in `folder`, written to `out`."""
+    """Figures (in each of `formats`, default png), report.md and report.html of the experiment
+    in `folder`, written to `out`."""
+    chosen = check_formats(formats or ["png"])
     report = analyse(folder, allow_mixed, x)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for env in report.envs:
-        draw_curves(env.env, env.grid, env.bands, CONFIDENCE, out / curves_file(env.env), X_AXES[x][1])
-        written.append(out / curves_file(env.env))
-        if env.mse:
-            draw_mse(env.env, list(STAGES), env.mse, out / mse_file(env.env))
-            written.append(out / mse_file(env.env))
-    (out / "report.md").write_text(markdown(report, lambda name: name))
-    (out / "report.html").write_text(html(report, out))
+        for fmt in chosen:
+            draw_curves(env.env, env.grid, env.bands, CONFIDENCE, out / curves_file(env.env, fmt), X_AXES[x][1])
+            written.append(out / curves_file(env.env, fmt))
+            if env.mse:
+                draw_mse(env.env, list(STAGES), env.mse, out / mse_file(env.env, fmt))
+                written.append(out / mse_file(env.env, fmt))
+    (out / "report.md").write_text(markdown(report, lambda name: name, chosen[0]))
+    (out / "report.html").write_text(html(report, out, chosen[0]))
     return [*written, out / "report.md", out / "report.html"]

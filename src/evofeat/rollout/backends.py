@@ -18,6 +18,7 @@ from evofeat.config import ParallelSection
 from evofeat.errors import EvofeatError
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec, LockstepEvaluator
 from evofeat.rollout.pool import SINGLE_THREAD_ENV, Backend, PoolBackend, WorkerLost, WorkerPool
+from evofeat.spawning import start_without_main
 
 
 class SerialBackend:
@@ -96,7 +97,7 @@ class ProcessPool(WorkerPool):
         parent, child = self._context.Pipe()
         process = self._context.Process(target=_serve, args=(child, self._spec), daemon=True)
         with single_threaded_env():
-            process.start()
+            start_without_main(process)
         child.close()
         self._processes[slot], self._conns[slot] = process, parent
         return slot

@@ -21,6 +21,7 @@ import os
 import sys
 import time
 import traceback
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,14 +37,15 @@ from evofeat.records import record
 from evofeat.rollout.pool import WorkersUnavailable
 from evofeat.runs import ERROR_FILE, RunState, read_run
 from evofeat.signals import stop_on_signals
+from evofeat.spawning import start_without_main
 from evofeat.store import RunExists, RunStore, run_name
-from evofeat.train import Trainer, check_runnable
+from evofeat.trainer import Trainer, check_runnable
 
 GRID_KEYS = ("conditions", "seeds", "envs")
 SET_BY_GRID = ("env", "condition", "seed", "out")  # [run] keys the grid and --out decide
-# settings a run directory may be continued with: [parallel] does not change results, and run.out
-# may name the same folder by another path
-IRRELEVANT = {"parallel": True, "run": {"out"}}
+# settings a run directory may be continued with: [parallel] and [log] do not change results, and
+# run.out may name the same folder by another path
+IRRELEVANT = {"parallel": True, "log": True, "run": {"out"}}
 PRETRAINED_DIR = "pretrained"
 
 
@@ -102,35 +104,36 @@ def parse_envs(value: str | list[Any]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
-def read_grid(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The [experiment] table of a preset or experiment file ({} if it has none)."""
-    file = resolve_preset_path(path)
-    grid = read_toml(file).get("experiment", {})
+def read_grid(source: str | os.PathLike[str] | Mapping[str, Any]) -> dict[str, Any]:
+    """The [experiment] table of a preset, an experiment file or a config dict ({} if it has none)."""
+    where = "the config" if isinstance(source, Mapping) else str(resolve_preset_path(source))
+    data = source if isinstance(source, Mapping) else read_toml(resolve_preset_path(source))
+    grid = data.get("experiment", {})
     if not isinstance(grid, dict):
-        raise EvofeatError(f"{file}: experiment must be a table: [experiment] {', '.join(GRID_KEYS)}")
+        raise EvofeatError(f"{where}: experiment must be a table: [experiment] {', '.join(GRID_KEYS)}")
     unknown = sorted(set(grid) - set(GRID_KEYS))
     if unknown:
-        raise EvofeatError(f"{file}: unknown key {unknown[0]!r} in [experiment]: use {', '.join(GRID_KEYS)}")
+        raise EvofeatError(f"{where}: unknown key {unknown[0]!r} in [experiment]: use {', '.join(GRID_KEYS)}")
     return grid
 
 
 def load_experiment(
-    path: str | os.PathLike[str],
-    conditions: str | None = None,
-    seeds: str | None = None,
+    source: str | os.PathLike[str] | Mapping[str, Any],
+    conditions: str | list[str] | None = None,
+    seeds: str | list[int] | None = None,
     overrides: dict[tuple[str, str], Any] | None = None,
     sets: list[str] | None = None,
 ) -> tuple[Config, Grid]:
     """The base config (file < `overrides` < `sets`) and the grid (file < --conditions / --seeds)."""
-    for text in sets or []:
-        key = text.partition("=")[0].strip()
+    keys = [".".join(key) for key in overrides or {}] + [text.partition("=")[0].strip() for text in sets or []]
+    for key in keys:
         if key in {f"run.{name}" for name in SET_BY_GRID}:
             raise EvofeatError(
-                f"--set {key} does not apply to an experiment: use --conditions, --seeds, "
-                "[experiment] envs and --out"
+                f"{key} cannot be set for an experiment: the grid decides it (use --conditions, --seeds, "
+                "[experiment] envs and --out)"
             )
-    base = load_config(path, overrides, sets)
-    grid = read_grid(path)
+    base = load_config(source, overrides, sets)
+    grid = read_grid(source)
     return base, Grid(
         envs=parse_envs(grid.get("envs", [base.run.env])),
         conditions=parse_conditions(conditions if conditions is not None else grid.get("conditions", [base.run.condition])),
@@ -164,10 +167,10 @@ class Plan:
 
 
 def plan_experiment(
-    path: str | os.PathLike[str],
+    path: str | os.PathLike[str] | Mapping[str, Any],
     out: str | os.PathLike[str],
-    conditions: str | None = None,
-    seeds: str | None = None,
+    conditions: str | list[str] | None = None,
+    seeds: str | list[int] | None = None,
     overrides: dict[tuple[str, str], Any] | None = None,
     sets: list[str] | None = None,
 ) -> Plan:
@@ -236,7 +239,7 @@ def run_at_once(plan: Plan, processes: int, progress: ExperimentProgress, poll_s
     context = mp.get_context("spawn")  # pybullet and torch must not be forked
     started = [context.Process(target=_take_runs, args=(plan,), daemon=False) for _ in range(processes)]
     for process in started:
-        process.start()
+        start_without_main(process)
     try:
         while any(p.is_alive() for p in started):
             progress.refresh(plan.states())

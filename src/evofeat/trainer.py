@@ -32,6 +32,7 @@ from evofeat.rollout import Backend, EpisodeBatch, EpisodeResults, make_backend
 from evofeat.rollout.lockstep import EvaluatorSpec, env_dimensions, make_env
 from evofeat.seeding import Purpose, episode_seeds, stream
 from evofeat.store import RunStore, run_name
+from evofeat.tb_log import TensorBoardLog, check_tensorboard
 
 GenerationCallback = Callable[[dict[str, Any]], None]
 PhaseCallback = Callable[[str, str, int, int], None]
@@ -86,8 +87,11 @@ def env_dims(env_id: str) -> tuple[int, int]:
 
 def check_runnable(config: Config) -> tuple[int, int]:
     """What can fail before the first episode, checked before a run directory is written: the
-    environment's spaces and the extractor's device. Returns the observation and action sizes."""
+    environment's spaces, the extractor's device and the TensorBoard package when it is asked for.
+    Returns the observation and action sizes."""
     dims = env_dims(config.env_id)
+    if config.log.tensorboard:
+        check_tensorboard()
     device = config.features.device
     if config.condition.uses_extractor and device.startswith("cuda") and not torch.cuda.is_available():
         raise EvofeatError(f"features.device = {device!r} but this machine has no CUDA device: use cpu")
@@ -111,10 +115,12 @@ def budget_note(config: Config) -> str | None:
 
 
 def run_settings(config: Config) -> dict[str, Any]:
-    """The settings a run's numbers depend on: all but [parallel], where the run is, its budget,
-    whether it writes traces and how often it checkpoints a pre-training. A checkpoint records
-    them; a resume under others is refused."""
-    return config.model_dump(exclude={"parallel": True, "run": {"out", "steps", "trace", "pretrain_checkpoint_s"}})
+    """The settings a run's numbers depend on: all but [parallel] and [log], where the run is, its
+    budget, whether it writes traces and how often it checkpoints a pre-training. A checkpoint
+    records them; a resume under others is refused."""
+    return config.model_dump(
+        exclude={"parallel": True, "log": True, "run": {"out", "steps", "trace", "pretrain_checkpoint_s"}}
+    )
 
 
 class Trainer:
@@ -151,6 +157,7 @@ class Trainer:
         self._pretraining: tuple[int, int] | None = None  # (epochs, updates) of an unfinished pre-training
         self._backend = backend
         self._cache = cache
+        self._log: TensorBoardLog | None = None  # open while run() runs, with log.tensorboard
         if store.has_checkpoint():
             self._load(store.load_checkpoint())
         else:  # rows a crash left before the first checkpoint would be written again
@@ -217,6 +224,8 @@ class Trainer:
             parallel.ray_address,
             parallel.lost_workers_timeout_s,
         )
+        if self.config.log.tensorboard:
+            self._log = TensorBoardLog(self.store.path, self.steps)
         try:
             if not self.features_ready:
                 self.pretrain(backend, on_phase or (lambda *args: None))
@@ -226,6 +235,9 @@ class Trainer:
                 if on_generation is not None:
                     on_generation(row)
         finally:
+            if self._log is not None:
+                self._log.close()
+                self._log = None
             if self._backend is None:
                 backend.close()
 
@@ -350,6 +362,8 @@ class Trainer:
                 t, _trace(self._es_seeds(t), sampled.results, "es") | _trace(self.post_seeds(), post, "post")
             )
         self.store.append_metrics(row)
+        if self._log is not None:  # before the checkpoint: a stop between them repeats the generation
+            self._log.write(row)
         self.store.save_checkpoint(self.state_dict())
         return row, upcoming
 

@@ -1,0 +1,299 @@
+"""evofeat from Python: train, resume and load runs, run experiments and write their reports.
+
+The command line is a thin layer over these functions, so a run started from a notebook is the
+same run, with the same folder and numbers, as one started from a shell. Settings are given as a
+config (a TOML path, a shipped preset's name, or a dict of its tables), keywords for the common
+run keys, and `overrides` with "section.key" names, as `--set` takes them.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Union
+
+from rich.console import Console
+
+from evofeat.agent import Agent
+from evofeat.config import Config, load_config, setting_key
+from evofeat.errors import EvofeatError
+from evofeat.experiments import plan_experiment, run_at_once, run_experiment
+from evofeat.features.phase import PretrainedCache
+from evofeat.progress import ExperimentProgress, TrainingProgress
+from evofeat.records import record
+from evofeat.rollout.pool import WorkersUnavailable
+from evofeat.runs import RunState, read_run
+from evofeat.signals import stop_reason
+from evofeat.store import METRICS_COLUMNS, RunStore, run_name
+from evofeat.trainer import Trainer, budget_note, check_runnable, evaluator_spec, pretraining_key
+
+if TYPE_CHECKING:
+    import pandas
+
+ConfigSource = Union[str, os.PathLike, Mapping[str, Any], None]
+Progress = Union[bool, Console]  # True: print progress to stdout; a Console: print there
+COUNT_COLUMNS = ("generation", "steps", "steps_es", "steps_post", "steps_features")  # integers in metrics.csv
+# keyword -> setting, for the keys a user changes most
+RUN_KEYS = {
+    "env": ("run", "env"),
+    "condition": ("run", "condition"),
+    "seed": ("run", "seed"),
+    "steps": ("run", "steps"),
+    "workers": ("parallel", "workers"),
+    "backend": ("parallel", "backend"),
+    "ray_address": ("parallel", "ray_address"),
+}
+
+
+class Run:
+    """A run directory: its settings, its metrics so far and its best agent."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self._store = RunStore.open(path)
+        self.path = self._store.path
+
+    def __repr__(self) -> str:
+        state = self.state
+        return f"Run({str(self.path)!r}, {state.status}, {state.steps:,}/{state.config.run.steps:,} steps)"
+
+    @property
+    def config(self) -> Config:
+        """The resolved settings the run trains with (its config.toml)."""
+        return self._store.load_config()
+
+    @property
+    def state(self) -> RunState:
+        return read_run(self.path)
+
+    @property
+    def status(self) -> str:
+        """finished, running (another process trains it), failed, unfinished or not started."""
+        return self.state.status
+
+    @property
+    def finished(self) -> bool:
+        return self.state.finished
+
+    @property
+    def metrics(self) -> pandas.DataFrame:
+        """metrics.csv as a DataFrame, one row per generation."""
+        import pandas
+
+        frame = pandas.DataFrame(self._store.read_metrics(), columns=list(METRICS_COLUMNS))
+        return frame.astype({name: "int64" for name in COUNT_COLUMNS})
+
+    def best_agent(self) -> Agent:
+        """The agent with the best post-evaluated fitness so far, set up to play the run's episodes
+        (its episode length, action noise and environment options)."""
+        agent = Agent.from_arrays(self._store.load_best())
+        agent.spec = evaluator_spec(self.config)
+        return agent
+
+
+def load_run(path: str | os.PathLike[str]) -> Run:
+    """The run in `path` (a folder with a config.toml)."""
+    return Run(path)
+
+
+def settings(overrides: Mapping[str, Any] | None = None, **run_keys: Any) -> dict[tuple[str, str], Any]:
+    """Keywords and "section.key" overrides as load_config's changes; overrides come last."""
+    unknown = sorted(set(run_keys) - set(RUN_KEYS))
+    if unknown:
+        raise EvofeatError(f"unknown keyword {unknown[0]!r}: use {', '.join(RUN_KEYS)} or overrides={{'section.key': value}}")
+    changes = {RUN_KEYS[key]: value for key, value in run_keys.items() if value is not None}
+    for key, value in (overrides or {}).items():
+        changes[setting_key(key, "overrides")] = value
+    return changes
+
+
+def consoles(progress: Progress) -> tuple[Console, Console]:
+    """Where progress and messages go, and where stop messages go."""
+    if isinstance(progress, Console):
+        return progress, Console(stderr=True, soft_wrap=True, quiet=progress.quiet)
+    return Console(soft_wrap=True, quiet=not progress), Console(stderr=True, soft_wrap=True, quiet=not progress)
+
+
+def train(
+    config: ConfigSource = None,
+    *,
+    out: str | os.PathLike[str] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    progress: Progress = True,
+    pretrained: str | os.PathLike[str] | None = None,
+    **run_keys: Any,
+) -> Run:
+    """Train one run (env × condition × seed) into OUT/ENV-CONDITION-sSEED and return it.
+
+    `config`: a TOML path, a shipped preset ("quick/walker2d") or a dict of tables; `out`: the
+    parent folder (default: the config's run.out, "runs"); `run_keys`: env, condition, seed, steps,
+    workers, backend, ray_address; `overrides`: {"section.key": value}, applied last;
+    `pretrained`: a folder of pre-trained extractors to reuse or fill. Ctrl-C keeps the last
+    checkpoint (continue with `resume`) and raises KeyboardInterrupt.
+    """
+    changes = settings(overrides, **run_keys)
+    if out is not None:
+        changes = {("run", "out"): str(out), **changes}
+    resolved = load_config(config, changes).resolved()
+    check_runnable(resolved)
+    store = RunStore.create(Path(resolved.run.out) / run_name(resolved), resolved)
+    cache = PretrainedCache(Path(pretrained)) if pretrained is not None else None
+    with store.lock():
+        record(store.path, "train")
+        train_with_progress(Trainer(resolved, store, cache=cache), store, consoles(progress), cache)
+    return Run(store.path)
+
+
+def resume(
+    path: str | os.PathLike[str],
+    steps: int | None = None,
+    *,
+    progress: Progress = True,
+    workers: int | None = None,
+    backend: str | None = None,
+    ray_address: str | None = None,
+) -> Run:
+    """Continue a stopped run from its last checkpoint (the numbers are those of a run that never
+    stopped); `steps` raises its budget. A run stopped before its first checkpoint starts again."""
+    store = RunStore.open(path)
+    out, err = consoles(progress)
+    with store.lock():
+        recorded = store.load_config()
+        data = recorded.model_dump()
+        for (section, key), value in settings(workers=workers, backend=backend, ray_address=ray_address).items():
+            data[section][key] = value
+        if steps is not None:
+            data["run"]["steps"] = steps
+        config = load_config(data)
+        trainer = Trainer(config, store)  # refuses a checkpoint made under other settings
+        if config.run.steps != recorded.run.steps:
+            store.save_config(recorded.model_copy(update={"run": recorded.run.model_copy(update={"steps": config.run.steps})}))
+        if trainer.finished:
+            out.print(f"{store.path} already finished: {trainer.steps:,} of {config.run.steps:,} steps (raise steps to go on)", highlight=False)
+        else:
+            record(store.path, "resume")
+            train_with_progress(trainer, store, (out, err))
+    return Run(store.path)
+
+
+def train_with_progress(
+    trainer: Trainer, store: RunStore, where: tuple[Console, Console], cache: PretrainedCache | None = None
+) -> None:
+    """Run to the budget with a progress line. On Ctrl-C, SIGTERM or SIGHUP the last checkpoint
+    stays, a line says how to go on, and the stop is raised again; so is WorkersUnavailable."""
+    console, err_console = where
+    c = trainer.config
+    console.print(
+        f"run {store.path}  env {c.run.env}  condition {c.run.condition}  seed {c.run.seed}  "
+        f"budget {c.run.steps:,} steps  backend {c.parallel.backend} × {c.parallel.workers}",
+        highlight=False,
+    )
+    note = budget_note(c)
+    if trainer.steps == 0 and note:
+        console.print(note, highlight=False)
+    cached = cache.path(pretraining_key(c)[0]) if cache is not None else None
+    if not trainer.features_ready and cached is not None and cached.is_file():
+        console.print(f"{c.run.condition}: reusing the random-action dataset and pre-training in {cached.parent}", highlight=False)
+    elif not trainer.features_ready:
+        f = c.features
+        console.print(
+            f"{c.run.condition}: collecting {f.random_episodes:,} random-action episodes, then pre-training "
+            f"for {f.pretrain_epochs} epochs" + (f" (at most {f.pretrain_max_updates:,} updates)" if f.pretrain_max_updates else ""),
+            highlight=False,
+        )
+    try:
+        with TrainingProgress(console, c.run.steps, trainer.steps) as progress:
+            trainer.run(progress, progress.phase)
+    except KeyboardInterrupt as stop:
+        if not store.has_checkpoint():
+            where_to = "before the first checkpoint; start it again from the beginning with"
+        elif not trainer.features_ready:
+            where_to = "during pre-training; go on from its last checkpoint (at most run.pretrain_checkpoint_s old) with"
+        else:
+            where_to = f"after generation {trainer.es.generation}; continue with"
+        err_console.print(f"{stop_reason(stop)} {where_to} `evofeat resume {store.path}`", highlight=False)
+        raise
+    except WorkersUnavailable as err:
+        err_console.print(
+            f"error: {err}; the checkpoint of generation {trainer.es.generation} stays: continue with "
+            f"`evofeat resume {store.path}` once workers can run (--ray-address local for a Ray on this machine)",
+            highlight=False, markup=False,
+        )
+        raise
+    console.print(
+        f"done: {trainer.es.generation} generations, {trainer.steps:,} steps, "
+        f"best post-evaluated fitness {trainer.best_post_fitness:.2f}",
+        highlight=False,
+    )
+    console.print(f"run directory: {store.path}  (metrics.csv, best.npz, checkpoint/)", highlight=False)
+
+
+def experiment(
+    config: ConfigSource,
+    *,
+    out: str | os.PathLike[str],
+    conditions: str | Iterable[str] | None = None,
+    seeds: str | Iterable[int] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    parallel_runs: int = 1,
+    workers_per_run: int | None = None,
+    progress: Progress = True,
+    workers: int | None = None,
+    backend: str | None = None,
+    ray_address: str | None = None,
+) -> list[Run]:
+    """Train every env × condition × seed of a grid into `out`, one folder per run; called again,
+    it skips finished runs and resumes the others. `config` may carry an [experiment] table
+    (conditions, seeds, envs); `conditions` ("EtE,StS*" or a list) and `seeds` ("1-5" or a list)
+    replace it. `parallel_runs` runs train at once with `workers_per_run` workers each. Failed runs
+    leave RUN/error.txt and the others go on: check each Run's status."""
+    workers = run_workers(parallel_runs, workers_per_run, workers)
+    console, _ = consoles(progress)
+    plan = plan_experiment(
+        config, out, _listed(conditions), _listed(seeds),
+        settings(overrides, workers=workers, backend=backend, ray_address=ray_address),
+    )
+    grid = plan.grid
+    console.print(
+        f"experiment {out}: {len(grid.envs)} env × {len(grid.conditions)} conditions × {len(grid.seeds)} seeds "
+        f"= {len(grid)} runs  ({', '.join(grid.conditions)}; seeds {', '.join(map(str, grid.seeds))})"
+        + (f"; {parallel_runs} at once with {workers} workers each" if parallel_runs > 1 else ""),
+        highlight=False,
+    )
+    with ExperimentProgress(console, plan.states()) as shown:
+        states = run_at_once(plan, parallel_runs, shown) if parallel_runs > 1 else run_experiment(plan, shown)
+    running = [r for r in states if r.status == "running"]
+    console.print(f"{sum(r.finished for r in states)} of {len(states)} runs finished; `evofeat report {out}` makes the figures", highlight=False)
+    if running:
+        console.print(f"{len(running)} run(s) left to the other process(es) training them: {', '.join(r.path.name for r in running)}", highlight=False)
+    return [Run(state.path) for state in states]
+
+
+def run_workers(parallel_runs: int, workers_per_run: int | None, workers: int | None) -> int | None:
+    """Each run's workers: `workers_per_run`, else `workers`, else the cores shared among the runs
+    at once (None: the config's own, for one run at a time)."""
+    if parallel_runs < 1:
+        raise EvofeatError(f"parallel_runs must be at least 1, got {parallel_runs}")
+    if parallel_runs > 1 or workers_per_run is not None:
+        return workers_per_run or workers or max(1, (os.cpu_count() or 1) // parallel_runs)
+    return workers
+
+
+def _listed(value: str | Iterable[Any] | None) -> str | list[Any] | None:
+    return value if value is None or isinstance(value, str) else list(value)
+
+
+def report(
+    path: str | os.PathLike[str],
+    out: str | os.PathLike[str] | None = None,
+    *,
+    formats: str | Iterable[str] = ("png",),
+    allow_mixed: bool = False,
+    x: str = "steps",
+) -> list[Path]:
+    """Figures (in each of `formats`: png, pdf, svg), Mann–Whitney U tests, report.md and
+    report.html of the experiment in `path`, written to `out` (default: PATH/report)."""
+    from evofeat.analysis.report import write_report
+
+    chosen = formats.split(",") if isinstance(formats, str) else list(formats)
+    return write_report(path, out if out is not None else Path(path) / "report", allow_mixed=allow_mixed, x=x, formats=chosen)

@@ -153,10 +153,13 @@ def training_throughput(env: str, condition: str, steps: int, workers: int, back
         rows = store.read_metrics()
     generation_time = (done - pretrained) / len(rows)
     feature_time = float(np.nansum([r["feature_train_time"] for r in rows])) / len(rows)
-    replayed = sum(len(a) for _, a in episodes)
-    assert replayed == trainer.steps - steps_before, (replayed, trainer.steps - steps_before)
+    # The last generation may have evaluated the next one's samples ahead (they share a call with
+    # its post-evaluation) before the budget turned out spent: steps run but not counted.
+    ran = sum(len(a) for _, a in episodes)
     return {
         "steps_per_s": (trainer.steps - steps_before) / (done - pretrained),
+        "ran_steps_per_s": ran / (done - pretrained),
+        "unused_steps": ran - (trainer.steps - steps_before),
         "replay_steps_per_s": replay_throughput(config.env_id, episodes, workers),
         "generations": len(rows),
         "pretrain_s": pretrained - start,
@@ -189,7 +192,8 @@ def main() -> None:
     for w, (steps_per_s, length) in raw.items():
         print(f"(a) raw random actions, {w} processes: {steps_per_s:,.0f} steps/s (mean episode {length:.1f} steps)")
     print("(b) training, generations only (pre-training timed apart); /random: over (a) with as many processes;")
-    print("    replay: (r), its episodes replayed in the raw environment; /replay: training over replay")
+    print("    replay: (r), its episodes replayed in the raw environment; /replay: the training's steps/s counting")
+    print("    every step it ran (also a last prefetched generation the budget did not need) over the replay's")
     print(
         f"  {'condition':<10} {'workers':>7} {'steps/s':>9} {'/random':>7} {'replay':>9} {'/replay':>7} {'gens':>5} "
         f"{'s/gen':>7} {'feat s/gen':>10} {'pretrain s':>10}"
@@ -201,8 +205,9 @@ def main() -> None:
             trained[condition, w] = r["steps_per_s"]
             print(
                 f"  {condition:<10} {w:7d} {r['steps_per_s']:9,.0f} {r['steps_per_s'] / raw[w][0]:7.3f} "
-                f"{r['replay_steps_per_s']:9,.0f} {r['steps_per_s'] / r['replay_steps_per_s']:7.3f} {r['generations']:5d} "
+                f"{r['replay_steps_per_s']:9,.0f} {r['ran_steps_per_s'] / r['replay_steps_per_s']:7.3f} {r['generations']:5d} "
                 f"{r['generation_s']:7.3f} {r['feature_train_s']:10.3f} {r['pretrain_s']:10.1f}"
+                + (f"  ({r['unused_steps']:,} steps ran unused)" if r["unused_steps"] else "")
             )
     if {1, 2} <= set(counts):
         print("(c) scaling efficiency, throughput(2) / (2 x throughput(1)):")

@@ -207,3 +207,29 @@ def test_conditions_parse_once_and_every_kind_has_an_extractor_and_a_kernel():
             Condition.parse(bad)
     extractor_kinds = [k for k in KINDS if k != "EtE"]
     assert sorted(EXTRACTORS) == sorted(extractor_kinds) == sorted(KERNELS)
+
+
+@pytest.mark.parametrize("kind", ["StS", "FStS"])
+def test_numpy_updates_follow_the_torch_reference_over_hundreds_of_updates(kind):
+    """features.training = numpy (the default) against torch autograd and Adam: the same
+    minibatches, losses and weights within float32 rounding after 300 updates, across two
+    training phases (the second resumes Adam's moments and step count)."""
+    buffer = filled_buffer(oscillator_episodes(12, 60, seed=0))
+    losses = {}
+    trained = {}
+    for training in ("numpy", "torch"):
+        ex = extractor(kind, training=training)
+        seen = []
+        rng = np.random.default_rng(5)
+        ex.fit(buffer, epochs=20, max_updates=200, rng=rng, on_epoch=lambda e, u, loss: seen.append(loss))
+        ex.fit(buffer, epochs=10, max_updates=100, rng=rng, on_epoch=lambda e, u, loss: seen.append(loss))
+        losses[training], trained[training] = seen, ex
+    assert len(losses["numpy"]) == len(losses["torch"]) > 5
+    np.testing.assert_allclose(losses["numpy"], losses["torch"], rtol=1e-5)
+    numpy_state, torch_state = trained["numpy"].state_dict(), trained["torch"].state_dict()
+    assert numpy_state.keys() == torch_state.keys()
+    for key in numpy_state:
+        np.testing.assert_allclose(numpy_state[key], torch_state[key], rtol=1e-4, atol=2e-6, err_msg=key)
+    assert float(numpy_state["adam.0.step"]) == 300.0
+    weights = trained["numpy"].export().arrays
+    np.testing.assert_allclose(weights["enc_w"], trained["torch"].export().arrays["enc_w"], rtol=1e-4, atol=2e-6)

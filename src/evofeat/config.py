@@ -159,6 +159,11 @@ class FeaturesSection(_Section):
     pretrain_max_updates: int | None = Field(None, ge=1, description="cap on pre-training's minibatch updates")
     continual_max_updates: int | None = Field(None, ge=1, description="cap on each generation's minibatch updates (*)")
     device: str = "cpu"
+    training: Literal["numpy", "torch"] = Field(
+        "numpy",
+        description="StS and FStS on the CPU: minibatch updates written out in numpy (faster; equal to torch within "
+        "float32 rounding) or torch autograd and Adam (the reference); other extractors and CUDA always use torch",
+    )
     threads: int = Field(
         1, ge=1, description="torch threads of the main process (process-wide); the numbers depend on it"
     )

@@ -191,7 +191,9 @@ class Trainer:
 
     def _load(self, state: dict[str, dict[str, np.ndarray]]) -> None:
         if "run" in state:  # checkpoints from before settings were recorded have none to compare
-            changed = differences(json.loads(str(state["run"]["settings"])), run_settings(self.config))
+            recorded = json.loads(str(state["run"]["settings"]))
+            recorded.setdefault("features", {}).setdefault("training", "torch")  # before features.training
+            changed = differences(recorded, run_settings(self.config))
             if changed:
                 raise EvofeatError(
                     f"{self.store.config_path} differs from the settings its checkpoint was trained with "

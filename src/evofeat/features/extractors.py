@@ -18,6 +18,7 @@ from torch import nn
 from evofeat.config import FeaturesSection
 from evofeat.features.buffer import EpisodeBuffer
 from evofeat.features.models import AutoEncoder, AutoEncoderForwardModel, SequenceToSequence
+from evofeat.features.sequence_update import SequenceUpdate
 from evofeat.nets.feature_kernels import ExtractorWeights
 
 EpochCallback = Callable[[int, int, float], None]
@@ -35,6 +36,7 @@ class ExtractorSettings:
     lr: float
     sequence_steps: int
     device: str
+    training: str
 
     @classmethod
     def of(cls, section: FeaturesSection) -> ExtractorSettings:
@@ -76,6 +78,11 @@ class Extractor:
     def _minibatch(self) -> int:
         return self.settings.batch_size
 
+    def _numpy_update(self) -> SequenceUpdate | None:
+        """An update written out in numpy for this model, where there is one (features.training
+        = "numpy" on the CPU); None: torch autograd and Adam."""
+        return None
+
     # -- shared ---------------------------------------------------------------------------------
 
     @property
@@ -112,34 +119,51 @@ class Extractor:
         included. A pre-training resumed at `start_epoch` first draws the permutations of the
         epochs already done, so its minibatches are those of one that never stopped.
         `on_epoch(epochs done, updates, mean loss of the epoch)` follows each epoch."""
-        data = self._tensors(buffer)
+        update = self._numpy_update()
+        if update is not None:
+            data = [np.ascontiguousarray(a) for a in self._samples(buffer)]
+        else:
+            data = self._tensors(buffer)
+            self.model.train()
         n, size = data[0].shape[0], self._minibatch()
         for _ in range(start_epoch):
             rng.permutation(n)
         updates = updates_done
-        self.model.train()
         for epoch in range(start_epoch, epochs):
             if max_updates is not None and updates >= max_updates:
                 break
-            order = torch.from_numpy(rng.permutation(n)).to(self.device)
+            order = rng.permutation(n) if update is not None else torch.from_numpy(rng.permutation(n)).to(self.device)
             total, count = 0.0, 0
             for start in range(0, n, size):
                 if max_updates is not None and updates >= max_updates:
                     break
                 idx = order[start : start + size]
-                loss = self._loss(*(d[idx] for d in data))
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                self.optimizer.step()
+                if update is not None:
+                    loss = update(*(d[idx] for d in data))
+                else:
+                    loss = self._torch_update([d[idx] for d in data])
                 updates += 1
                 if on_epoch is not None:
-                    total, count = total + float(loss.detach()), count + 1
+                    total, count = total + float(loss), count + 1
             if on_epoch is not None:
+                if update is not None:
+                    update.sync()  # the callback may checkpoint the optimiser
                 on_epoch(epoch + 1, updates, total / count if count else float("nan"))
+        if update is not None:
+            update.sync()
         if updates:
             self.version += 1
             self._exported = None
         return updates
+
+    def _torch_update(self, batch: list[torch.Tensor]) -> torch.Tensor:
+        """One update by autograd and torch's Adam; the loss stays a tensor (reading it would
+        wait for a GPU)."""
+        loss = self._loss(*batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        return loss.detach()
 
     @torch.no_grad()
     def mse(self, buffer: EpisodeBuffer, max_samples: int | None = None, rng: np.random.Generator | None = None) -> float:
@@ -249,6 +273,11 @@ class SequenceExtractor(Extractor):
 
     def _export_arrays(self) -> dict[str, np.ndarray]:
         return {**self.model.export(), "window": np.array(self.settings.window)}
+
+    def _numpy_update(self) -> SequenceUpdate | None:
+        if self.settings.training == "numpy" and self.device.type == "cpu":
+            return SequenceUpdate(self.model, self.optimizer)
+        return None
 
 
 class StSExtractor(SequenceExtractor):

@@ -178,3 +178,71 @@ def test_a_pre_training_stopped_mid_way_resumes_from_its_last_epoch_with_the_sam
     assert a.keys() == b.keys()
     for key in a.keys() - {"trainer/wall_time"}:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+class SampleVersions:
+    """A backend recording which extractor version each generation's ES samples were played with."""
+
+    def __init__(self, inner, sample_size):
+        self.inner, self.workers, self.sample_size, self.versions = inner, inner.workers, sample_size, []
+
+    def evaluate(self, batch):
+        return self.evaluate_many([batch])[0]
+
+    def evaluate_many(self, batches):
+        self.versions += [b.extractor.version for b in batches if len(b) == 2 * self.sample_size and not b.record]
+        return self.inner.evaluate_many(batches)
+
+    def close(self):
+        self.inner.close()
+
+
+def test_overlap_lags_the_policy_one_phase_and_stays_deterministic(tmp_path, tiny_config):
+    """features.overlap: generation t's policy sees the extractor of phase t-2 (the pre-trained one
+    in generations 1 and 2); the numbers are the same with 2 workers and after a stop and resume."""
+    from evofeat.rollout import make_backend
+    from evofeat.trainer import evaluator_spec
+
+    plain_config = tiny_config(run__condition="StS*", **FEATURES)
+    config = tiny_config(run__condition="StS*", features__overlap=True, **FEATURES)
+    recorded = {}
+    for name, c in (("plain", plain_config), ("overlap", config)):
+        backend = SampleVersions(make_backend("serial", evaluator_spec(c.resolved()), 1), c.es.sample_size)
+        store = RunStore.create(tmp_path / name, c.resolved())
+        Trainer(c, store, backend).run()
+        recorded[name] = (backend.versions, store)
+    plain_versions, overlap_versions = recorded["plain"][0], recorded["overlap"][0]
+    assert len(overlap_versions) >= 4
+    assert plain_versions[:4] == [1, 2, 3, 4]  # pre-trained = version 1, one more per phase
+    assert overlap_versions[:4] == [1, 1, 2, 3]
+    overlap_rows = compared(recorded["overlap"][1])
+    assert overlap_rows[0] == compared(recorded["plain"][1])[0]  # generation 1 is the same
+    assert overlap_rows != compared(recorded["plain"][1])
+    best = load_npz(recorded["overlap"][1].best_path)  # the champion keeps the weights it was played with
+    assert int(best["extractor_version"]) in overlap_versions
+
+    pooled = RunStore.create(tmp_path / "pooled", config.resolved())
+    Trainer(tiny_config(run__condition="StS*", features__overlap=True, parallel__backend="processes",
+                        parallel__workers=2, **FEATURES), pooled).run()
+    np.testing.assert_equal(compared(pooled), overlap_rows)
+
+    stopped = RunStore.create(tmp_path / "stopped", config.resolved())
+    calls = []
+
+    def stop_after_three(row):
+        calls.append(row)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        Trainer(config, stopped).run(stop_after_three)
+    Trainer(config, RunStore.open(stopped.path)).run()
+    np.testing.assert_equal(compared(stopped), overlap_rows)
+
+
+def test_overlap_refuses_buffer_statistics():
+    from evofeat.config import load_config
+    from evofeat.errors import EvofeatError
+
+    with pytest.raises(EvofeatError, match="features.overlap cannot go with policy.continual_features = 'buffer'"):
+        load_config(None, {("features", "overlap"): True, ("policy", "continual_features"): "buffer"})

@@ -167,6 +167,11 @@ class FeaturesSection(_Section):
     threads: int = Field(
         1, ge=1, description="torch threads of the main process (process-wide); the numbers depend on it"
     )
+    overlap: bool = Field(
+        False,
+        description="* conditions: train the extractor while the workers evaluate the next generation, whose "
+        "policy then sees the extractor one training phase behind (not the paper's algorithm)",
+    )
 
     @field_validator("device")
     @classmethod
@@ -202,6 +207,15 @@ class Config(_Section):
     def _env_options_fit(self) -> Config:
         if self.env.track_seed is not None and self.env_id != "evofeat/Racecar-v0":
             raise ValueError(f"env.track_seed applies to the racecar only, not to {self.run.env!r}")
+        return self
+
+    @model_validator(mode="after")
+    def _overlap_fits(self) -> Config:
+        if self.features.overlap and self.policy.continual_features == "buffer":
+            raise ValueError(
+                "features.overlap cannot go with policy.continual_features = 'buffer' (its statistics read the "
+                "buffer while the extractor trains on it): use raw or running"
+            )
         return self
 
     def resolved(self) -> Config:

@@ -340,9 +340,17 @@ class Trainer:
             self.best_post_fitness = champion.fitness
             self.store.save_best(champion.to_arrays())
 
-        feature_metrics, steps = self.features.after_generation(
-            results[1:], lambda round_, left: backend.evaluate(self._centroid_batch(t, round_, left)), t
-        )
+        def more(round_: int, left: int) -> EpisodeResults:
+            return backend.evaluate(self._centroid_batch(t, round_, left))
+
+        if self.features.continual and self.config.features.overlap:
+            segments, steps = self.features.centroid_data(results[1], more, t)
+            learning = self.features.learn_in_background(segments, t)
+            if self.steps + steps < self.config.run.steps:  # the next generation, with the extractor in use
+                upcoming = self._sample(backend, [])[1]
+            feature_metrics = learning.result()
+        else:
+            feature_metrics, steps = self.features.after_generation(results[1:], more, t)
         self.counters["steps_features"] += steps
         self._restart_statistics()
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,6 +33,32 @@ from evofeat.store import FEATURE_COLUMNS, load_npz, save_npz_atomic
 
 Trajectory = tuple[np.ndarray, np.ndarray]
 MSE_BUFFER_SAMPLES = 2048  # feature_mse_buffer is estimated on this many samples of the buffer
+IN_USE, IN_USE_VERSION = "extractor_in_use", "_version"  # checkpoint keys of features.overlap's lagging weights
+
+
+class Background:
+    """A call running in a daemon thread (a stop must not wait for it); `result()` waits for it
+    and raises what it raised."""
+
+    def __init__(self, call: Callable[[], Any]) -> None:
+        self._outcome: tuple[bool, Any] | None = None
+
+        def run() -> None:
+            try:
+                self._outcome = (True, call())
+            except BaseException as err:  # noqa: BLE001 - handed to the caller of result()
+                self._outcome = (False, err)
+
+        self._thread = threading.Thread(target=run, name="evofeat-feature-training", daemon=True)
+        self._thread.start()
+
+    def result(self) -> Any:
+        while self._thread.is_alive():
+            self._thread.join(1.0)  # in slices: Ctrl-C reaches the main thread at once
+        done, value = self._outcome
+        if not done:
+            raise value
+        return value
 
 
 class NoFeatures:
@@ -87,13 +114,17 @@ class FeatureLearning:
         )
         self.buffer = EpisodeBuffer()
         self._frozen_buffer_mse: float | None = None
+        # features.overlap: the weights the policy sees, one training phase behind the extractor
+        self._in_use: ExtractorWeights | None = None
 
     @property
     def feature_dim(self) -> int:
         return self.extractor.feature_dim
 
     def weights(self) -> ExtractorWeights:
-        return self.extractor.export()
+        """The extractor the policy sees: the current one, or with features.overlap the one from
+        before the training phase under way or last done."""
+        return self._in_use if self._in_use is not None else self.extractor.export()
 
     @property
     def needed(self) -> int:
@@ -179,6 +210,14 @@ class FeatureLearning:
         segments, steps = self.centroid_data(first[0], more, generation)
         return self.learn(segments, generation), steps
 
+    def learn_in_background(self, segments: list[Trajectory], generation: int) -> Background:
+        """features.overlap: `learn` in a thread, while the policy keeps the extractor as it is
+        now. torch and numpy's matrix products let go of the interpreter lock, so the thread trains
+        while the driver hands out the next generation's episodes. The numbers do not depend on
+        the timing: the thread alone touches the model and the buffer until `result()`."""
+        self._in_use = self.extractor.export()
+        return Background(lambda: self.learn(segments, generation))
+
     def learn(self, segments: list[Trajectory], generation: int) -> dict[str, float]:
         """MSE on the centroid's fresh data, then (in * conditions) renew the buffer and train."""
         fresh = EpisodeBuffer()
@@ -237,16 +276,23 @@ class FeatureLearning:
     # -- checkpoint ------------------------------------------------------------------------------
 
     def state_dict(self) -> dict[str, dict[str, np.ndarray]]:
-        return {"extractor": self.extractor.state_dict(), "buffer": self.buffer.state_dict()}
+        state = {"extractor": self.extractor.state_dict(), "buffer": self.buffer.state_dict()}
+        if self._in_use is not None:
+            state[IN_USE] = {**self._in_use.arrays, IN_USE_VERSION: np.array(self._in_use.version)}
+        return state
 
     def load_state_dict(self, state: dict[str, dict[str, np.ndarray]]) -> None:
         self.extractor.load_state_dict(state["extractor"])
         self.buffer.load_state_dict(state["buffer"])
+        self._in_use = None
+        if IN_USE in state:
+            arrays = {k: np.array(v) for k, v in state[IN_USE].items() if k != IN_USE_VERSION}
+            self._in_use = ExtractorWeights(self.extractor.kind, arrays, int(state[IN_USE][IN_USE_VERSION]))
 
 
 # -- the pre-training cache ----------------------------------------------------------------------
 
-AFTER_PRETRAINING = ("continual_epochs", "continual_max_updates", "replace_fraction", "segment_steps")  # [features] keys pre-training never reads
+AFTER_PRETRAINING = ("continual_epochs", "continual_max_updates", "replace_fraction", "segment_steps", "overlap")  # [features] keys pre-training never reads
 
 
 @dataclass(frozen=True)

@@ -59,4 +59,10 @@ class RunningNormalizer:
 
 
 def normalize(x: np.ndarray, mean: np.ndarray, inv_std: np.ndarray) -> np.ndarray:
-    return np.clip((x - mean) * inv_std, -CLIP, CLIP)
+    """(x - mean) * inv_std clipped to ±CLIP; maximum and minimum in place give np.clip's values
+    without its per-call overhead (this runs every step)."""
+    out = x - mean
+    out *= inv_std
+    np.maximum(out, -CLIP, out=out)
+    np.minimum(out, CLIP, out=out)
+    return out

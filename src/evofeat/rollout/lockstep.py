@@ -195,8 +195,8 @@ class LockstepEvaluator:
         if batch.random_actions or self.spec.action_noise > 0:
             rngs = [np.random.default_rng([int(s), int(Purpose.ACTION_NOISE)]) for s in batch.seeds]
         trajectories = [([o.copy()], []) for o in obs] if batch.record else None
-        returns = np.zeros(k)
-        steps = np.zeros(k, dtype=np.int64)
+        returns = [0.0] * k  # Python floats and ints: the per-row loop below is the hot path
+        steps = [0] * k
         input_sum = np.zeros((k, kernel.feature_dim))
         input_sumsq = np.zeros((k, kernel.feature_dim))
         input_count = np.zeros(k)
@@ -221,12 +221,13 @@ class LockstepEvaluator:
                 if rngs is not None:
                     for row, i in enumerate(active):
                         actions[row] += rngs[i].normal(0.0, self.spec.action_noise, self.act_dim)
-                np.clip(actions, self._act_low, self._act_high, out=actions)
+                np.maximum(actions, self._act_low, out=actions)  # np.clip's values, less overhead
+                np.minimum(actions, self._act_high, out=actions)
             kernel.acted(active, actions)
             finished = []
-            for row, i in enumerate(active):
+            for row, i in enumerate(active.tolist()):
                 o, r, terminated, truncated, _ = envs[i].step(actions[row])
-                returns[i] += r
+                returns[i] += float(r)
                 steps[i] += 1
                 obs[i] = np.asarray(o).ravel()
                 if on_step is not None:
@@ -244,7 +245,9 @@ class LockstepEvaluator:
         recorded = None
         if trajectories is not None:
             recorded = [(np.array(o), np.array(a).reshape(len(a), self.act_dim)) for o, a in trajectories]
-        return EpisodeResults(returns, steps, input_sum, input_sumsq, input_count, recorded)
+        return EpisodeResults(
+            np.array(returns), np.array(steps, dtype=np.int64), input_sum, input_sumsq, input_count, recorded
+        )
 
     def close(self) -> None:
         for env in self._envs:

@@ -2,6 +2,7 @@
 status, the shared pre-training cache, and the commands as a user meets them."""
 
 import io
+import time
 
 import numpy as np
 import pytest
@@ -175,7 +176,7 @@ def test_experiment_status_report_and_train_with_pretrained_from_the_command_lin
     out = tmp_path / "exp"
     ran = evofeat("experiment", experiment_file, "--out", out, "--conditions", "StS", "--seeds", "1")
     assert ran.returncode == 0, ran.stderr
-    assert "runs 1/1" in ran.stdout and "1 of 1 runs finished" in ran.stdout
+    assert "runs 1 done, 0 running, 0 left" in ran.stdout and "1 of 1 runs finished" in ran.stdout
 
     status = evofeat("status", out)
     assert status.returncode == 0, status.stderr
@@ -212,3 +213,31 @@ def test_bad_experiment_input_is_one_line_and_exit_2(tmp_path, experiment_file, 
 def test_status_and_report_of_a_folder_without_runs(tmp_path):
     assert_one_line_error(evofeat("status", tmp_path), "no run directories")
     assert_one_line_error(evofeat("report", tmp_path), "no run directories")
+
+
+def test_status_sums_the_running_runs_speed_into_a_time_left(tmp_path):
+    """Two runs held by a trainer, at 100 and 300 steps/s over their last generations; one not
+    started. status says 400 steps/s together and the time the steps left take at that pace."""
+    from evofeat.config import load_config
+    from evofeat.runs import read_runs, status_summary
+    from evofeat.store import METRICS_COLUMNS
+
+    locks = []
+    for seed, rate in ((1, 100.0), (2, 300.0), (3, None)):
+        config = load_config(None, {("run", "seed"): seed, ("run", "steps"): 100_000}).resolved()
+        store = RunStore.create(tmp_path / f"walker2d-EtE-s{seed}", config)
+        if rate is None:
+            continue
+        for g in range(1, 21):
+            row = {k: 0.0 for k in METRICS_COLUMNS}
+            row.update(generation=g, steps=1000 * g, wall_time=1000 * g / rate)
+            store.append_metrics(row)
+        locks.append(store.lock())
+    try:
+        line = status_summary(read_runs(tmp_path))
+    finally:
+        for lock in locks:
+            lock.release()
+    left = 300_000 - 40_000
+    assert "2 running" in line and "running at 400 steps/s together" in line
+    assert f"about {time.strftime('%H:%M:%S', time.gmtime(left / 400))} left" in line

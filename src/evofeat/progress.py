@@ -14,7 +14,7 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 
-from evofeat.runs import ERROR_FILE, RunState, compact_steps
+from evofeat.runs import ERROR_FILE, RunState, compact_steps, duration
 
 
 class Throttle:
@@ -77,7 +77,7 @@ class TrainingProgress:
         left = max(self.budget - steps, 0) / rate if rate > 0 else math.inf
         line = (
             f"gen {int(row['generation'])}  {compact_steps(steps)}/{compact_steps(self.budget)}  "
-            f"best {row['best_post_fitness']:.1f}  {rate:,.0f} steps/s  ETA {_duration(left)}"
+            f"best {row['best_post_fitness']:.1f}  {rate:,.0f} steps/s  ETA {duration(left)}"
         )
         mse = row.get("feature_mse_policy", math.nan)
         extras = [f"gen-post {row['gen_post_fitness']:.1f}"]
@@ -123,12 +123,6 @@ class TrainingProgress:
             self._progress.stop()
 
 
-def _duration(seconds: float) -> str:
-    if math.isinf(seconds):
-        return "?"
-    return time.strftime("%H:%M:%S", time.gmtime(seconds)) if seconds < 86400 else f"{seconds / 86400:.1f} days"
-
-
 class ExperimentProgress:
     """The experiment's progress: runs done, steps done / total over the grid, time left.
 
@@ -145,6 +139,7 @@ class ExperimentProgress:
         self.steps_done = sum(min(r.steps, r.config.run.steps) for r in runs)
         self._first_steps = self.steps_done
         self._run: RunState | None = None
+        self.running_runs: int | None = None  # counted by refresh() when other processes train the runs
         self._run_steps = 0  # the current run's steps, as counted in steps_done
         self._start = time.perf_counter()
         self._log = Throttle(log_every_s)
@@ -157,10 +152,12 @@ class ExperimentProgress:
         elapsed = time.perf_counter() - self._start
         rate = (self.steps_done - self._first_steps) / elapsed if elapsed > 0 else 0.0
         left = (self.total_steps - self.steps_done) / rate if rate > 0 else math.inf
-        failed = f" ({self.failed_runs} failed)" if self.failed_runs else ""
+        failed = f", {self.failed_runs} failed" if self.failed_runs else ""
+        running = self.running_runs if self.running_runs is not None else int(self._run is not None)
+        waiting = self.total_runs - self.done_runs - self.failed_runs - running
         return (
-            f"runs {self.done_runs}/{self.total_runs}{failed}  steps {self.steps_done:,}/{self.total_steps:,}  "
-            f"{rate:,.0f} steps/s  left {_duration(left)}  {detail}"
+            f"runs {self.done_runs} done, {running} running, {waiting} left{failed}  "
+            f"steps {self.steps_done:,}/{self.total_steps:,}  {rate:,.0f} steps/s  left {duration(left)}  {detail}"
         )
 
     def __enter__(self) -> ExperimentProgress:
@@ -190,6 +187,7 @@ class ExperimentProgress:
         else:
             self.failed_runs += 1
             self.console.print(f"{name} failed: {error} (see {self._run.path / ERROR_FILE})", highlight=False)
+        self._run = None
         self._show(f"{name} {'done' if error is None else 'failed'}", force=True)
 
     def refresh(self, runs: list[RunState]) -> None:
@@ -198,6 +196,7 @@ class ExperimentProgress:
         self.failed_runs = sum(r.status == "failed" for r in runs)
         self.steps_done = sum(min(r.steps, r.config.run.steps) for r in runs)
         running = [r.path.name for r in runs if r.status == "running"]
+        self.running_runs = len(running)
         self._show(f"{len(running)} running: {', '.join(running)}" if running else "")
 
     def _show(self, detail: str, force: bool = False) -> None:

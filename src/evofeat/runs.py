@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from evofeat.runlock import holder
 from evofeat.store import RunStore
 
 ERROR_FILE = "error.txt"
+RATE_GENERATIONS = 10  # a running run's steps/s is measured over this many of its last generations
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,15 @@ class RunState:
     @property
     def finished(self) -> bool:
         return self.steps >= self.config.run.steps
+
+    @property
+    def steps_per_s(self) -> float:
+        """Its speed over its last generations (up to RATE_GENERATIONS), from metrics.csv's steps
+        and training wall time; nan before two generations."""
+        recent = self.metrics[-RATE_GENERATIONS - 1 :]
+        if len(recent) < 2 or recent[-1]["wall_time"] <= recent[0]["wall_time"]:
+            return math.nan
+        return (recent[-1]["steps"] - recent[0]["steps"]) / (recent[-1]["wall_time"] - recent[0]["wall_time"])
 
     @property
     def overshoot(self) -> float:
@@ -119,7 +130,19 @@ def status_summary(runs: list[RunState]) -> str:
     counts = {status: sum(r.status == status for r in runs) for status in MARKS}
     done = sum(min(r.steps, r.config.run.steps) for r in runs)
     total = sum(r.config.run.steps for r in runs)
-    return (
+    line = (
         f"{counts['finished']} of {len(runs)} runs finished, {counts['running']} running, {counts['unfinished']} unfinished, "
         f"{counts['failed']} failed, {counts['not started']} not started; {done:,} of {total:,} steps"
     )
+    rates = [r.steps_per_s for r in runs if r.status == "running" and not math.isnan(r.steps_per_s)]
+    if rates:
+        left = (total - done) / sum(rates)
+        line += f"; running at {sum(rates):,.0f} steps/s together, about {duration(left)} left at that pace"
+    return line
+
+
+def duration(seconds: float) -> str:
+    """H:MM:SS, or days beyond one; '?' for an unknown time."""
+    if math.isinf(seconds) or math.isnan(seconds):
+        return "?"
+    return time.strftime("%H:%M:%S", time.gmtime(seconds)) if seconds < 86400 else f"{seconds / 86400:.1f} days"

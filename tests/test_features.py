@@ -233,3 +233,18 @@ def test_numpy_updates_follow_the_torch_reference_over_hundreds_of_updates(kind)
     assert float(numpy_state["adam.0.step"]) == 300.0
     weights = trained["numpy"].export().arrays
     np.testing.assert_allclose(weights["enc_w"], trained["torch"].export().arrays["enc_w"], rtol=1e-4, atol=2e-6)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("kind", ["AE", "AE-FM", "StS", "FStS"])
+def test_cuda_training_follows_the_cpu_reference(kind):
+    """features.device = cuda trains with torch on the GPU: the same minibatches as the CPU torch
+    reference, weights within float32 rounding (GPU kernels sum in other orders) after 100 updates."""
+    buffer = filled_buffer(oscillator_episodes(12, 60, seed=0))
+    trained = {}
+    for device in ("cpu", "cuda"):
+        ex = extractor(kind, training="torch", device=device)
+        ex.fit(buffer, epochs=10, max_updates=100, rng=np.random.default_rng(5))
+        trained[device] = ex.export().arrays
+    for key, value in trained["cpu"].items():
+        np.testing.assert_allclose(trained["cuda"][key], value, rtol=1e-3, atol=1e-4, err_msg=key)

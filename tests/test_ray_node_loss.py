@@ -94,8 +94,25 @@ def test_ctrl_c_stops_a_run_waiting_for_workers_that_cannot_come(tmp_path, clust
     assert f"evofeat resume {run}" in err
 
 
-def test_a_grid_of_runs_at_once_on_a_cluster_losing_a_node_gives_the_sequential_numbers(tmp_path, cluster):
-    made, nodes = cluster
+@pytest.fixture
+def wide_cluster():
+    """A head without CPUs and three nodes of two CPUs: room for two trainer actors and their
+    workers after losing a node."""
+    from ray.cluster_utils import Cluster
+
+    made = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+    nodes = [made.add_node(num_cpus=2) for _ in range(3)]
+    yield made, nodes
+    made.shutdown()
+
+
+def test_a_grid_on_a_cluster_trains_its_runs_in_ray_actors_and_losing_a_node_keeps_the_numbers(tmp_path, wide_cluster):
+    """experiment --parallel-runs 2 --backend ray --ray-address: the run takers are Ray actors (their
+    records name Ray's worker process, not the command), a node goes away mid-grid, and every run's metrics
+    equal a sequential experiment's on the process pool."""
+    import json
+
+    made, nodes = wide_cluster
     grid = tmp_path / "grid.toml"
     grid.write_text(
         "[run]\nsteps = 3000\n[es]\nsample_size = 3\n[eval]\nmax_steps = 40\npost_episodes = 2\n"
@@ -114,3 +131,5 @@ def test_a_grid_of_runs_at_once_on_a_cluster_losing_a_node_gives_the_sequential_
     assert process.returncode == 0, err
     for run in sorted((tmp_path / "seq").glob("walker2d-*")):
         np.testing.assert_equal(comparable(tmp_path / "ray" / run.name), comparable(run), err_msg=run.name)
+        records = [json.loads(line) for line in (tmp_path / "ray" / run.name / "records.jsonl").read_text().splitlines()]
+        assert records and all("default_worker" in " ".join(r["command"]) for r in records), records

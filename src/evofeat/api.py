@@ -260,8 +260,16 @@ def experiment(
         + (f"; {parallel_runs} at once with {workers} workers each" if parallel_runs > 1 else ""),
         highlight=False,
     )
+    on_cluster = plan.configs[0].parallel.backend == "ray" and plan.configs[0].parallel.ray_address not in (None, "local")
     with ExperimentProgress(console, plan.states()) as shown:
-        states = run_at_once(plan, parallel_runs, shown) if parallel_runs > 1 else run_experiment(plan, shown)
+        if parallel_runs > 1 and on_cluster:
+            from evofeat.ray_runs import run_on_ray
+
+            states = run_on_ray(plan, parallel_runs, shown)
+        elif parallel_runs > 1:
+            states = run_at_once(plan, parallel_runs, shown)
+        else:
+            states = run_experiment(plan, shown)
     running = [r for r in states if r.status == "running"]
     console.print(f"{sum(r.finished for r in states)} of {len(states)} runs finished; `evofeat report {out}` makes the figures", highlight=False)
     if running:

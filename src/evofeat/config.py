@@ -135,6 +135,9 @@ class ParallelSection(_Section):
     lost_workers_timeout_s: float = Field(
         60.0, gt=0, description="ray: stop when lost actors find no live node with a CPU for this long"
     )
+    trainer_cpus: float = Field(
+        1.0, ge=0, description="ray clusters, experiment --parallel-runs: CPUs each run's trainer actor reserves"
+    )
 
 
 class LogSection(_Section):

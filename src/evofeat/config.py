@@ -168,7 +168,7 @@ class FeaturesSection(_Section):
         "float32 rounding) or torch autograd and Adam (the reference); other extractors and CUDA always use torch",
     )
     threads: int = Field(
-        1, ge=1, description="torch threads of the main process (process-wide); the numbers depend on it"
+        1, ge=1, description="torch and numpy BLAS threads of the main process (process-wide); the numbers depend on it"
     )
     overlap: bool = Field(
         False,

@@ -1,7 +1,7 @@
 """Extractor training speed (not a test: prints numbers, asserts nothing): ms per minibatch update
 and training samples per second for AE, AE-FM, StS and FStS, with torch autograd and Adam (the
 reference, features.training = "torch") and with the numpy updates where evofeat has them
-(features.training = "numpy", StS and FStS), in one run on one thread, with the FLOP floor of an
+(features.training = "numpy", StS and FStS), in one run on one thread (torch's and numpy's BLAS), with the FLOP floor of an
 update at this machine's measured matmul speed.
 
     python benchmarks/features.py [--updates 300] [--obs 22 --act 6 --hidden 50]
@@ -77,7 +77,10 @@ def main() -> None:
     parser.add_argument("--act", type=int, default=6)
     parser.add_argument("--hidden", type=int, default=50)
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(1)  # as a run's driver has them (features.threads = 1)
+    threadpool_limits(limits=1, user_api="blas")
     buffer = random_buffer(args.obs, args.act)
     print(f"one thread, obs {args.obs}, act {args.act}, hidden {args.hidden}, {args.updates} updates per timing (best of 3)")
     print(f"  {'extractor':<9} {'training':<8} {'ms/update':>9} {'samples/s':>10} {'speed-up':>8}")

@@ -142,6 +142,9 @@ def test_resume_refuses_an_edited_config_and_records_a_new_budget(tmp_path):
     assert tomllib.loads(config.read_text())["parallel"] == tomllib.loads(original)["parallel"]
     again = evofeat("resume", run)
     assert "already finished" in again.stdout and "of 600 steps" in again.stdout
+    done = RunStore(run).read_metrics()[-1]["steps"]
+    assert_one_line_error(evofeat("resume", run, "--steps", 50), "50 steps is below", f"{int(done):,}")
+    assert tomllib.loads(config.read_text())["run"]["steps"] == 600  # the budget stays
 
 
 def test_status_and_report_refuse_metrics_that_are_not_one_row_per_generation(tmp_path):

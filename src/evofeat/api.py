@@ -166,6 +166,11 @@ def resume(
             data["run"]["steps"] = steps
         config = load_config(data)
         trainer = Trainer(config, store)  # refuses a checkpoint made under other settings
+        if steps is not None and steps < trainer.steps:
+            raise EvofeatError(
+                f"a budget of {steps:,} steps is below the {trainer.steps:,} that {store.path} has done: "
+                "give a larger one (a run cannot be shortened)"
+            )
         if config.run.steps != recorded.run.steps:
             store.save_config(recorded.model_copy(update={"run": recorded.run.model_copy(update={"steps": config.run.steps})}))
         if trainer.finished:

@@ -18,6 +18,18 @@ def run(tmp_path, name, config, generations=None):
     return store, trainer, versions
 
 
+def stop_after(generations):
+    """A generation callback that stops the run, as Ctrl-C would, once `generations` have run."""
+    seen = []
+
+    def callback(row):
+        seen.append(row)
+        if len(seen) == generations:
+            raise KeyboardInterrupt
+
+    return callback
+
+
 def test_star_condition_keeps_learning_and_tracks_policy_data(tmp_path, tiny_config):
     # running statistics, as StS has, so that generation 1 sees the same inputs in both runs
     star_config = tiny_config(run__condition="StS*", policy__continual_features="running", **FEATURES)
@@ -57,15 +69,8 @@ def test_resume_of_a_star_run_equals_the_uninterrupted_run(tmp_path, tiny_config
 
     stopped = RunStore.create(tmp_path / "stopped", config.resolved())
     first = Trainer(config, stopped)
-    calls = []
-
-    def stop_after_two(row):
-        calls.append(row)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-
     with pytest.raises(KeyboardInterrupt):
-        first.run(stop_after_two)
+        first.run(stop_after(2))
     resumed = Trainer(config, RunStore.open(stopped.path))
     assert resumed.es.generation == 2
     resumed.run()
@@ -227,15 +232,8 @@ def test_overlap_lags_the_policy_one_phase_and_stays_deterministic(tmp_path, tin
     np.testing.assert_equal(compared(pooled), overlap_rows)
 
     stopped = RunStore.create(tmp_path / "stopped", config.resolved())
-    calls = []
-
-    def stop_after_three(row):
-        calls.append(row)
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-
     with pytest.raises(KeyboardInterrupt):
-        Trainer(config, stopped).run(stop_after_three)
+        Trainer(config, stopped).run(stop_after(3))
     Trainer(config, RunStore.open(stopped.path)).run()
     np.testing.assert_equal(compared(stopped), overlap_rows)
 

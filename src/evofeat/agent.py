@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from evofeat.arrays import flatten, nest
+from evofeat.config import episode_steps
 from evofeat.errors import EvofeatError
 from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
 from evofeat.nets.mlp_policy import MLPPolicy
@@ -99,10 +100,7 @@ class Agent:
         """The run's episode settings, or the environment's own episode length without noise."""
         if self.spec is not None:
             return self.spec
-        import gymnasium
-
-        steps = gymnasium.spec(self.env_id.rpartition(":")[2]).max_episode_steps
-        return EvaluatorSpec(env_id=self.env_id, hidden=self.hidden, max_steps=int(steps or 1000), action_noise=0.0)
+        return EvaluatorSpec(env_id=self.env_id, hidden=self.hidden, max_steps=episode_steps(self.env_id), action_noise=0.0)
 
     def evaluate(self, episodes: int = 10, seed: int = 0, workers: int = 1, backend: str = "serial") -> np.ndarray:
         """Returns of `episodes` fresh episodes, as `evofeat eval RUN --episodes N --seed S` gives

@@ -40,6 +40,10 @@ err_console = Console(stderr=True, soft_wrap=True)  # a command in a message mus
 
 WorkersOpt = Annotated[Optional[int], typer.Option("--workers", "-w", help="worker processes (default: one per core)")]
 BackendOpt = Annotated[Optional[str], typer.Option("--backend", help="serial | processes | ray")]
+EnvOpt = Annotated[Optional[str], typer.Option(help="short name (see `evofeat envs`), gymnasium id or module:id")]
+ConditionOpt = Annotated[Optional[str], typer.Option(help="EtE, AE, AE-FM, StS, FStS (with * for continuous training)")]
+StepsOpt = Annotated[Optional[int], typer.Option(help="budget of environment steps")]
+SetOpt = Annotated[Optional[list[str]], typer.Option("--set", help="section.key=value, applied last; repeatable")]
 TensorBoardOpt = Annotated[bool, typer.Option("--tensorboard", help="also write the metrics to RUN/tb/ (log.tensorboard)")]
 RayAddressOpt = Annotated[
     Optional[str], typer.Option("--ray-address", help="ray: cluster to join ('auto': the one this machine is in)")
@@ -102,12 +106,12 @@ def envs() -> None:
 @app.command()
 def train(
     preset: Annotated[Optional[str], typer.Argument(help="TOML config or shipped preset, e.g. presets/quick/walker2d.toml")] = None,
-    env: Annotated[Optional[str], typer.Option(help="short name (see `evofeat envs`), gymnasium id or module:id")] = None,
-    condition: Annotated[Optional[str], typer.Option(help="EtE, AE, AE-FM, StS, FStS (with * for continuous training)")] = None,
-    steps: Annotated[Optional[int], typer.Option(help="budget of environment steps")] = None,
+    env: EnvOpt = None,
+    condition: ConditionOpt = None,
+    steps: StepsOpt = None,
     seed: Annotated[Optional[int], typer.Option(help="run seed")] = None,
     out: Annotated[Optional[str], typer.Option(help="parent folder of the run directory")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="section.key=value, applied last; repeatable")] = None,
+    set_: SetOpt = None,
     workers: WorkersOpt = None,
     backend: BackendOpt = None,
     ray_address: RayAddressOpt = None,
@@ -138,10 +142,10 @@ def train(
 @app.command()
 def plan(
     preset: Annotated[Optional[str], typer.Argument(help="TOML config or shipped preset")] = None,
-    env: Annotated[Optional[str], typer.Option(help="short name (see `evofeat envs`) or gymnasium id")] = None,
-    condition: Annotated[Optional[str], typer.Option(help="EtE, AE, AE-FM, StS, FStS (with * for continuous training)")] = None,
-    steps: Annotated[Optional[int], typer.Option(help="budget of environment steps")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="section.key=value, applied last; repeatable")] = None,
+    env: EnvOpt = None,
+    condition: ConditionOpt = None,
+    steps: StepsOpt = None,
+    set_: SetOpt = None,
     workers: WorkersOpt = None,
 ) -> None:
     """What a run would cost: steps by purpose, generations, extractor updates and wall time,

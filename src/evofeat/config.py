@@ -65,6 +65,12 @@ class Condition:
         return self.name
 
 
+def episode_steps(env_id: str) -> int:
+    """The environment's own episode length (its registered max_episode_steps, else 1000)."""
+    steps = gymnasium.spec(env_id.rpartition(":")[2]).max_episode_steps  # module:id -> id
+    return int(steps) if steps else 1000
+
+
 CONDITIONS = tuple(c for kind in KINDS for c in ((kind,) if kind == "EtE" else (kind, f"{kind}*")))
 PRESETS_DIR = Path(__file__).parent / "presets"
 
@@ -225,8 +231,7 @@ class Config(_Section):
         """Fill what defaults to 'automatic' so config.toml says exactly what ran."""
         out = self.model_copy(deep=True)
         if out.eval.max_steps is None:
-            steps = gymnasium.spec(self.env_id.rpartition(":")[2]).max_episode_steps  # module:id -> id
-            out.eval.max_steps = int(steps) if steps else 1000
+            out.eval.max_steps = episode_steps(self.env_id)
         if out.parallel.workers is None:
             out.parallel.workers = os.cpu_count() or 1
         return out

@@ -4,8 +4,9 @@ Every extractor's weights are shared by all K individuals, but each row is still
 own (`rowwise_matmul`): a BLAS product over K rows gives a row different last bits depending on K,
 and K changes as episodes end and with the number of workers. Results must not.
 
-Kernels keep the per-episode state (the 5-step window, the forward model's LSTM state) for all K
-rows and are driven by the evaluator: `start` at reset, `features` each step, `acted` once the
+Kernels keep the per-episode state (the 5-step window, the forward model's LSTM state) for a fixed
+set of rows and are driven by the evaluator: `reserve` the rows, `start_rows` when episodes begin in
+some of them (an ended episode's row takes the next episode), `features` each step, `acted` once the
 actions of that step are known.
 """
 
@@ -49,20 +50,37 @@ class ExtractorWeights:
     version: int = 0
 
 
-class IdentityKernel:
+class Kernel:
+    """Stateless by default: the identity's and the autoencoder's features are the observation's alone."""
+
+    feature_dim: int
+
+    def reserve(self, rows: int) -> None:
+        """State for `rows` rows, none of them started."""
+
+    def start_rows(self, rows: np.ndarray, obs: np.ndarray) -> None:
+        """Episodes begin in `rows`, with first observations `obs`."""
+
+    def start(self, obs: np.ndarray) -> None:
+        """One episode per row of `obs`, all beginning now."""
+        self.reserve(obs.shape[0])
+        self.start_rows(np.arange(obs.shape[0]), obs)
+
+    def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def acted(self, rows: np.ndarray, actions: np.ndarray) -> None:
+        pass
+
+
+class IdentityKernel(Kernel):
     """EtE: the policy sees the observation."""
 
     def __init__(self, obs_dim: int) -> None:
         self.feature_dim = obs_dim
 
-    def start(self, obs: np.ndarray) -> None:
-        pass
-
     def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
         return obs
-
-    def acted(self, rows: np.ndarray, actions: np.ndarray) -> None:
-        pass
 
 
 class _Standardized:
@@ -74,7 +92,7 @@ class _Standardized:
         return (obs - self.obs_mean) * self.obs_inv_std
 
 
-class AEKernel(_Standardized):
+class AEKernel(_Standardized, Kernel):
     """AE: z_t = tanh(W o_t + b), the autoencoder's code."""
 
     def __init__(self, arrays: dict[str, np.ndarray]) -> None:
@@ -85,14 +103,8 @@ class AEKernel(_Standardized):
     def code(self, obs: np.ndarray) -> np.ndarray:
         return np.tanh(rowwise_matmul(self.standardize(obs), self.enc_w) + self.enc_b)
 
-    def start(self, obs: np.ndarray) -> None:
-        pass
-
     def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
         return self.code(obs)
-
-    def acted(self, rows: np.ndarray, actions: np.ndarray) -> None:
-        pass
 
 
 class AEFMKernel(AEKernel):
@@ -106,11 +118,13 @@ class AEFMKernel(AEKernel):
         self.feature_dim = self.enc_b.size + self.hidden
         self._h = self._c = self._z = np.zeros((0, self.hidden))
 
-    def start(self, obs: np.ndarray) -> None:
-        k = obs.shape[0]
-        self._h = np.zeros((k, self.hidden))
-        self._c = np.zeros((k, self.hidden))
-        self._z = np.zeros((k, self.enc_b.size))
+    def reserve(self, rows: int) -> None:
+        self._h = np.zeros((rows, self.hidden))
+        self._c = np.zeros((rows, self.hidden))
+        self._z = np.zeros((rows, self.enc_b.size))
+
+    def start_rows(self, rows: np.ndarray, obs: np.ndarray) -> None:
+        self._h[rows] = self._c[rows] = self._z[rows] = 0.0
 
     def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
         z = self.code(obs)
@@ -122,7 +136,7 @@ class AEFMKernel(AEKernel):
         self._h[rows], self._c[rows] = lstm_step(x, self._h[rows], self._c[rows], self.fm_w, self.fm_b)
 
 
-class SequenceKernel(_Standardized):
+class SequenceKernel(_Standardized, Kernel):
     """StS and FStS: the encoder LSTM's final state over the window o_{t-4..t}; at an episode's
     start the window is filled with o_0.
 
@@ -143,8 +157,11 @@ class SequenceKernel(_Standardized):
     def _project(self, obs: np.ndarray) -> np.ndarray:
         return rowwise_matmul(self.standardize(obs), self.w_ih) + self.enc_b
 
-    def start(self, obs: np.ndarray) -> None:
-        self._projected = np.repeat(self._project(obs)[:, None, :], self.window, axis=1)
+    def reserve(self, rows: int) -> None:
+        self._projected = np.zeros((rows, self.window, self.enc_b.size))
+
+    def start_rows(self, rows: np.ndarray, obs: np.ndarray) -> None:
+        self._projected[rows] = self._project(obs)[:, None, :]
 
     def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
         projected = np.concatenate([self._projected[rows, 1:], self._project(obs)[:, None, :]], axis=1)
@@ -154,14 +171,11 @@ class SequenceKernel(_Standardized):
             h, c = lstm_cell(projected[:, t] + rowwise_matmul(h, self.w_hh), c)
         return h
 
-    def acted(self, rows: np.ndarray, actions: np.ndarray) -> None:
-        pass
-
 
 KERNELS = {"AE": AEKernel, "AE-FM": AEFMKernel, "StS": SequenceKernel, "FStS": SequenceKernel}
 
 
-def make_kernel(weights: ExtractorWeights | None, obs_dim: int):
+def make_kernel(weights: ExtractorWeights | None, obs_dim: int) -> Kernel:
     """The kernel for `weights`; None (EtE) gives the identity."""
     if weights is None:
         return IdentityKernel(obs_dim)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import multiprocessing as mp
 import os
 import signal
@@ -55,7 +56,7 @@ def single_threaded_env() -> Iterator[None]:
 
 
 def _serve(conn: Connection, spec: EvaluatorSpec) -> None:
-    """A worker process: say it is ready, then run chunks until the driver hangs up. Errors go back
+    """A worker process: say it is ready, then run chunks, in order, until the driver hangs up. Errors go back
     as tracebacks (an exception may not pickle) and end the worker."""
     # The driver stops its workers: Ctrl-C or a closed terminal (sent to the whole process group)
     # must not kill one mid-chunk first, and terminate() must work even if the driver, stopping,
@@ -66,8 +67,9 @@ def _serve(conn: Connection, spec: EvaluatorSpec) -> None:
     try:
         evaluator = LockstepEvaluator(spec)
         conn.send(("ok", None))
-        while True:
-            conn.send(("ok", evaluator.run(conn.recv())))
+        # a chunk already in the pipe fills rows freed by the one running (continuous batching);
+        # the driver hanging up is end-of-file on recv
+        evaluator.serve(lambda block: conn.recv() if block or conn.poll() else None, lambda r: conn.send(("ok", r)))
     except EOFError:
         return
     except Exception:
@@ -78,7 +80,8 @@ class ProcessPool(WorkerPool):
     """Worker processes (spawned: pybullet clients must not be forked), each with a pipe.
 
     Unlike multiprocessing.Pool, which hangs when a worker is killed mid-task, a dead worker shows
-    as end-of-file on its pipe: the pool restarts it and runs its chunk again. The token is the slot.
+    as end-of-file on its pipe: the pool restarts it and runs its chunks again. A token is (slot,
+    number): a worker answers in the order it was asked, so its oldest token is the one answered.
     """
 
     def __init__(self, spec: EvaluatorSpec, size: int) -> None:
@@ -86,12 +89,13 @@ class ProcessPool(WorkerPool):
         self._context = mp.get_context("spawn")
         self._processes: dict[int, mp.process.BaseProcess] = {}
         self._conns: dict[int, Connection] = {}
+        self._numbers = itertools.count()
         super().__init__(size)
 
     def pid(self, slot: int) -> int | None:
         return self._processes[slot].pid
 
-    def _start(self, slot: int) -> int:
+    def _start(self, slot: int) -> tuple[int, int]:
         if slot in self._processes:
             self._stop(slot)
         parent, child = self._context.Pipe()
@@ -100,25 +104,30 @@ class ProcessPool(WorkerPool):
             start_without_main(process)
         child.close()
         self._processes[slot], self._conns[slot] = process, parent
-        return slot
+        return slot, next(self._numbers)
 
-    def _submit(self, slot: int, chunk: EpisodeBatch) -> int:
+    def _submit(self, slot: int, chunk: EpisodeBatch) -> tuple[int, int]:
         try:
             self._conns[slot].send(chunk)
         except OSError:
             pass  # the worker is gone: its pipe is at end-of-file and _outcome says so
-        return slot
+        return slot, next(self._numbers)
 
-    def _wait(self, tokens: list[Hashable], timeout: float) -> int | None:
-        by_conn = {self._conns[slot]: slot for slot in tokens}
+    def _wait(self, tokens: list[Hashable], timeout: float) -> Hashable | None:
+        oldest: dict[int, tuple[int, int]] = {}
+        for slot, number in typing.cast(list[tuple[int, int]], tokens):
+            if slot not in oldest or number < oldest[slot][1]:
+                oldest[slot] = (slot, number)
+        by_conn = {self._conns[slot]: token for slot, token in oldest.items()}
         ready = wait(list(by_conn), timeout)
         return by_conn[ready[0]] if ready else None
 
     def _outcome(self, token: Hashable) -> Any:
+        slot = typing.cast(tuple[int, int], token)[0]
         try:
-            status, payload = self._conns[token].recv()
+            status, payload = self._conns[slot].recv()
         except (EOFError, OSError) as err:
-            process = self._processes[token]
+            process = self._processes[slot]
             process.join(timeout=1)
             raise WorkerLost(f"worker process {process.pid} died (exit code {process.exitcode})") from err
         if status == "error":

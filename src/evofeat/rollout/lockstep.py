@@ -7,6 +7,7 @@ still running, so per-individual overhead shrinks as K grows.
 from __future__ import annotations
 
 from collections.abc import Callable
+from collections import deque
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -20,6 +21,11 @@ from evofeat.seeding import Purpose
 
 
 MAX_ENVS = 32
+# Rows stepped together. Every pybullet world stepped in turn costs cache (replaying the same actions
+# over 40 worlds interleaved ran ~25% slower than over one), so without an extractor, whose batched
+# numpy work shrinks per row as rows are added, few rows are fastest.
+ROWS = 1
+ROWS_WITH_EXTRACTOR = 8
 StepHook = Callable[[int, gymnasium.Env], None]
 
 
@@ -139,8 +145,8 @@ class LockstepEvaluator:
         self._used = [False]
         self.obs_dim, self.act_dim = env_dimensions(self._envs[0])
         space = self._envs[0].action_space
-        self._act_low = np.broadcast_to(space.low.ravel().astype(np.float64), (self.act_dim,))
-        self._act_high = np.broadcast_to(space.high.ravel().astype(np.float64), (self.act_dim,))
+        self.act_low = np.broadcast_to(space.low.ravel().astype(np.float64), (self.act_dim,))
+        self.act_high = np.broadcast_to(space.high.ravel().astype(np.float64), (self.act_dim,))
         self._kernel_key: tuple[str, int] | None = None
         self._kernel = make_kernel(None, self.obs_dim)
 
@@ -150,17 +156,16 @@ class LockstepEvaluator:
             kwargs["render_mode"] = self.spec.render_mode
         return make_env(self.spec.env_id, **kwargs)
 
-    def _environments(self, count: int) -> list[gymnasium.Env]:
-        """`count` environments ready for a new episode each."""
-        while len(self._envs) < count:
+    def fresh_env(self, row: int) -> gymnasium.Env:
+        """Row `row`'s environment, ready for a new episode (made anew unless it resets fresh)."""
+        while len(self._envs) <= row:
             self._envs.append(self._make_env())
             self._used.append(False)
-        for i in range(count):
-            if self._used[i] and not resets_fresh(self._envs[i]):
-                self._envs[i].close()
-                self._envs[i] = self._make_env()
-            self._used[i] = True
-        return self._envs[:count]
+        if self._used[row] and not resets_fresh(self._envs[row]):
+            self._envs[row].close()
+            self._envs[row] = self._make_env()
+        self._used[row] = True
+        return self._envs[row]
 
     def kernel(self, weights: ExtractorWeights | None):
         """The feature kernel for `weights`, rebuilt only when the extractor's version changes."""
@@ -171,85 +176,214 @@ class LockstepEvaluator:
         return self._kernel
 
     def run(self, batch: EpisodeBatch, on_step: StepHook | None = None) -> EpisodeResults:
-        """All episodes of `batch`, at most MAX_ENVS at a time (each environment costs a physics
-        client, ~50 ms to create and megabytes to keep). `on_step(k, env)` is called after every
-        step of episode k (and once after its reset), e.g. to render frames."""
-        if len(batch) > MAX_ENVS:
-            parts = batch.split(-(-len(batch) // MAX_ENVS))
-            return EpisodeResults.concatenate([self._run(part, on_step) for part in parts])
-        return self._run(batch, on_step)
+        """All episodes of `batch`. `on_step(k, env)` is called after every step of episode k (and
+        once after its reset), e.g. to render frames."""
+        results: list[EpisodeResults] = []
+        chunks = iter([batch])
+        self.serve(lambda block: next(chunks, None), results.append, on_step)
+        return results[0]
 
-    def _run(self, batch: EpisodeBatch, on_step: StepHook | None) -> EpisodeResults:
-        k = len(batch)
-        envs = self._environments(k)
-        max_steps = self.spec.max_steps
-        kernel = self.kernel(batch.extractor)
-        policy = MLPPolicy(kernel.feature_dim, self.act_dim, self.spec.hidden)
-        obs = np.empty((k, self.obs_dim))
-        for i, env in enumerate(envs):
-            obs[i] = np.asarray(env.reset(seed=int(batch.seeds[i]))[0]).ravel()
-            if on_step is not None:
-                on_step(i, env)
-        kernel.start(obs)
-        rngs = None
-        if batch.random_actions or self.spec.action_noise > 0:
-            rngs = [np.random.default_rng([int(s), int(Purpose.ACTION_NOISE)]) for s in batch.seeds]
-        trajectories = [([o.copy()], []) for o in obs] if batch.record else None
-        returns = [0.0] * k  # Python floats and ints: the per-row loop below is the hot path
-        steps = [0] * k
-        input_sum = np.zeros((k, kernel.feature_dim))
-        input_sumsq = np.zeros((k, kernel.feature_dim))
-        input_count = np.zeros(k)
-        all_layers = None if batch.random_actions else policy.layers(batch.params)
-        layers = all_layers
-        collect_all = np.zeros(k, dtype=bool) if batch.collect is None else batch.collect
-        collect = collect_all
-        active = np.arange(k)
-        while active.size:
-            x = kernel.features(active, obs[active])
-            if batch.random_actions:
-                actions = np.array([rngs[i].uniform(self._act_low, self._act_high) for i in active])
-            else:
-                if collect.any():
-                    seen, rows = x[collect], active[collect]
-                    input_sum[rows] += seen
-                    input_sumsq[rows] += seen * seen
-                    input_count[rows] += 1
-                if batch.norm_mean is not None:
-                    x = normalize(x, batch.norm_mean, batch.norm_inv_std)
-                actions = policy.forward_layers(layers, x)
-                if rngs is not None:
-                    for row, i in enumerate(active):
-                        actions[row] += rngs[i].normal(0.0, self.spec.action_noise, self.act_dim)
-                np.maximum(actions, self._act_low, out=actions)  # np.clip's values, less overhead
-                np.minimum(actions, self._act_high, out=actions)
-            kernel.acted(active, actions)
-            finished = []
-            for row, i in enumerate(active.tolist()):
-                o, r, terminated, truncated, _ = envs[i].step(actions[row])
-                returns[i] += float(r)
-                steps[i] += 1
-                obs[i] = np.asarray(o).ravel()
-                if on_step is not None:
-                    on_step(i, envs[i])
-                if trajectories is not None:
-                    trajectories[i][0].append(obs[i].copy())
-                    trajectories[i][1].append(actions[row].copy())
-                if terminated or truncated or steps[i] >= max_steps:
-                    finished.append(row)
-            if finished:
-                active = np.delete(active, finished)
-                if all_layers is not None:
-                    layers = tuple(a[active] for a in all_layers)
-                collect = collect_all[active]
-        recorded = None
-        if trajectories is not None:
-            recorded = [(np.array(o), np.array(a).reshape(len(a), self.act_dim)) for o, a in trajectories]
-        return EpisodeResults(
-            np.array(returns), np.array(steps, dtype=np.int64), input_sum, input_sumsq, input_count, recorded
-        )
+    def serve(
+        self,
+        receive: Callable[[bool], EpisodeBatch | None],
+        send: Callable[[EpisodeResults], None],
+        on_step: StepHook | None = None,
+    ) -> None:
+        """Run the chunks `receive` gives, continuously batched: an ended episode's row takes the
+        next episode waiting, of the same chunk or of the next one, so rows stay full until no
+        episode is left. `receive(block)` returns the next chunk, or None: nothing has arrived yet
+        (block False) or no chunk will come (block True, asked only when every row is idle). Each
+        chunk's results go to `send`, in the order the chunks came.
+
+        Rows step together only while they share an extractor and the kind of actions (policy or
+        random): a chunk that differs waits until the rows in use have ended."""
+        unsent: deque[_Chunk] = deque()  # received, results not yet sent
+        waiting: deque[_Chunk] = deque()  # with episodes not yet started
+        rows: _Rows | None = None
+        while True:
+            idle = rows is None or not rows.busy
+            if not waiting and (idle or rows.free):
+                batch = receive(idle)
+                if batch is not None:
+                    chunk = _Chunk(batch, self.kernel(batch.extractor).feature_dim, self.act_dim)
+                    unsent.append(chunk)
+                    if len(batch):
+                        waiting.append(chunk)
+                elif idle:
+                    return
+            if waiting and (rows is None or not rows.accepts(waiting[0].batch)) and idle:
+                rows = _Rows(self, waiting[0].batch, on_step)
+            while waiting and rows is not None and rows.free and rows.accepts(waiting[0].batch):
+                if rows.start(waiting[0]):
+                    waiting.popleft()
+            if rows is not None and rows.busy:
+                rows.step()
+            while unsent and unsent[0].done:
+                send(unsent.popleft().results)
 
     def close(self) -> None:
         for env in self._envs:
             env.close()
         self._envs.clear()
+
+
+class _Chunk:
+    """A chunk's episodes, started in order, and its results, filled in as they end."""
+
+    def __init__(self, batch: EpisodeBatch, feature_dim: int, act_dim: int) -> None:
+        k = len(batch)
+        self.batch, self.act_dim, self.started, self.left = batch, act_dim, 0, k
+        self.results = EpisodeResults(
+            np.zeros(k), np.zeros(k, dtype=np.int64), np.zeros((k, feature_dim)), np.zeros((k, feature_dim)),
+            np.zeros(k), [None] * k if batch.record else None,  # type: ignore[list-item]
+        )
+
+    @property
+    def done(self) -> bool:
+        return self.left == 0
+
+
+class _Rows:
+    """ROWS environments stepped together, each playing an episode of some chunk.
+
+    Per-episode accumulators live per row and go to the episode's chunk when it ends; the policy's
+    parameters, the normalisation and the collect flags of the rows in use are gathered again only
+    when rows start or end episodes."""
+
+    def __init__(self, evaluator: LockstepEvaluator, batch: EpisodeBatch, on_step: StepHook | None) -> None:
+        self.spec, self.on_step = evaluator.spec, on_step
+        self.key = _compatibility(batch)
+        self.kernel = evaluator.kernel(batch.extractor)
+        self.random = batch.random_actions
+        self.act_low, self.act_high = evaluator.act_low, evaluator.act_high
+        self.width = min(ROWS_WITH_EXTRACTOR if batch.extractor is not None else ROWS, MAX_ENVS)
+        self.fresh_env = evaluator.fresh_env
+        self.envs: list[gymnasium.Env | None] = [None] * self.width
+        width = self.width
+        self.kernel.reserve(width)
+        self.policy = MLPPolicy(self.kernel.feature_dim, evaluator.act_dim, self.spec.hidden)
+        d = self.kernel.feature_dim
+        self.obs = np.zeros((width, evaluator.obs_dim))
+        self.params = np.zeros((width, self.policy.n_params))
+        self.norm = np.zeros((2, width, d))
+        self.collect = np.zeros(width, dtype=bool)
+        self.input_sum, self.input_sumsq, self.input_count = np.zeros((width, d)), np.zeros((width, d)), np.zeros(width)
+        self.returns, self.steps = [0.0] * width, [0] * width  # Python numbers: the per-row loop is the hot path
+        self.episode: list[tuple[_Chunk, int] | None] = [None] * width
+        self.rngs: list[np.random.Generator | None] = [None] * width
+        self.trajectories: list[tuple[list, list] | None] = [None] * width
+        self.active = np.zeros(0, dtype=np.int64)
+        self._started: list[int] = []
+        self._changed = False
+
+    @property
+    def busy(self) -> bool:
+        return bool(self.active.size or self._started)
+
+    @property
+    def free(self) -> bool:
+        return self.active.size + len(self._started) < self.width
+
+    def accepts(self, batch: EpisodeBatch) -> bool:
+        return _compatibility(batch) == self.key
+
+    def start(self, chunk: _Chunk) -> bool:
+        """The chunk's next episode in a free row; True when it was the chunk's last."""
+        taken = set(self.active.tolist()) | set(self._started)
+        row = next(r for r in range(self.width) if r not in taken)
+        j, batch = chunk.started, chunk.batch
+        chunk.started += 1
+        env = self.envs[row] = self.fresh_env(row)
+        self.obs[row] = np.asarray(env.reset(seed=int(batch.seeds[j]))[0]).ravel()
+        if self.on_step is not None:
+            self.on_step(j, env)
+        if not self.random:
+            self.params[row] = batch.params[j]
+        if batch.norm_mean is not None:
+            self.norm[0, row], self.norm[1, row] = batch.norm_mean, batch.norm_inv_std
+        self.collect[row] = batch.collect is not None and bool(batch.collect[j])
+        self.input_sum[row] = self.input_sumsq[row] = 0.0
+        self.input_count[row] = 0.0
+        self.returns[row], self.steps[row] = 0.0, 0
+        self.episode[row] = (chunk, j)
+        noisy = batch.random_actions or self.spec.action_noise > 0
+        self.rngs[row] = np.random.default_rng([int(batch.seeds[j]), int(Purpose.ACTION_NOISE)]) if noisy else None
+        self.trajectories[row] = ([self.obs[row].copy()], []) if batch.record else None
+        self._started.append(row)
+        return chunk.started == len(batch)
+
+    def _gather(self) -> None:
+        """Begin the episodes started since the last step, and gather the rows in use."""
+        if self._started:
+            started = np.array(self._started)
+            self.kernel.start_rows(started, self.obs[started])
+            self.active = np.sort(np.concatenate([self.active, started]))
+            self._started = []
+        active = self.active
+        self._layers = None if self.random else self.policy.layers(self.params[active])
+        self._norm = self.norm[:, active] if self.key[2] else None
+        self._collect = self.collect[active]
+        self._any_collect = bool(self._collect.any())
+        self._changed = False
+
+    def step(self) -> None:
+        """One step of every row in use; rows whose episode ends give its results to its chunk."""
+        if self._started or self._changed:
+            self._gather()
+        active = self.active
+        x = self.kernel.features(active, self.obs[active])
+        if self.random:
+            actions = np.array([self.rngs[i].uniform(self.act_low, self.act_high) for i in active])
+        else:
+            if self._any_collect:
+                seen, rows = x[self._collect], active[self._collect]
+                self.input_sum[rows] += seen
+                self.input_sumsq[rows] += seen * seen
+                self.input_count[rows] += 1
+            if self._norm is not None:
+                x = normalize(x, self._norm[0], self._norm[1])
+            actions = self.policy.forward_layers(self._layers, x)
+            if self.spec.action_noise > 0:
+                for row, i in enumerate(active):
+                    actions[row] += self.rngs[i].normal(0.0, self.spec.action_noise, len(self.act_low))
+            np.maximum(actions, self.act_low, out=actions)  # np.clip's values, less overhead
+            np.minimum(actions, self.act_high, out=actions)
+        self.kernel.acted(active, actions)
+        ended = []
+        max_steps, on_step, envs, obs, returns, steps = (
+            self.spec.max_steps, self.on_step, self.envs, self.obs, self.returns, self.steps
+        )
+        for row, i in enumerate(active.tolist()):
+            o, r, terminated, truncated, _ = envs[i].step(actions[row])
+            returns[i] += float(r)
+            steps[i] += 1
+            obs[i] = np.asarray(o).ravel()
+            if on_step is not None:
+                on_step(self.episode[i][1], envs[i])
+            if self.trajectories[i] is not None:
+                self.trajectories[i][0].append(obs[i].copy())
+                self.trajectories[i][1].append(actions[row].copy())
+            if terminated or truncated or steps[i] >= max_steps:
+                ended.append(row)
+                self._end(i)
+        if ended:
+            self.active = np.delete(active, ended)
+            self._changed = True
+
+    def _end(self, row: int) -> None:
+        chunk, j = self.episode[row]
+        results = chunk.results
+        results.returns[j], results.steps[j] = self.returns[row], self.steps[row]
+        results.input_sum[j], results.input_sumsq[j] = self.input_sum[row], self.input_sumsq[row]
+        results.input_count[j] = self.input_count[row]
+        if self.trajectories[row] is not None:
+            o, a = self.trajectories[row]
+            results.trajectories[j] = (np.array(o), np.array(a).reshape(len(a), chunk.act_dim))
+        self.episode[row] = self.trajectories[row] = self.rngs[row] = None
+        chunk.left -= 1
+
+
+def _compatibility(batch: EpisodeBatch) -> tuple[Any, bool, bool]:
+    """What rows stepped together must share: extractor version, action kind, normalisation on/off."""
+    key = None if batch.extractor is None else (batch.extractor.kind, batch.extractor.version)
+    return key, batch.random_actions, batch.norm_mean is not None

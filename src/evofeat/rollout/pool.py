@@ -22,6 +22,11 @@ from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
 CHUNKS_PER_WORKER = 8
 CHUNKS_PER_WORKER_WITH_EXTRACTOR = 2
 
+# Chunks in flight per worker: the next one already waits in its pipe (or its actor's queue) when a
+# chunk ends, so a worker never blocks between chunks. On the 2-vCPU VMs we measure on, a worker that
+# blocked for each chunk's round trip stepped 25-35% slower overall, not only for the wait itself.
+PIPELINE_DEPTH = 2
+
 # Lost workers tolerated per pool call, per slot: a lost node takes its workers with it, but losing
 # every worker this many times in one generation means something is wrong beyond bad luck.
 LOSSES_PER_SLOT = 3
@@ -61,12 +66,15 @@ POLL_S = 1.0  # the longest a pool blocks in one wait, so Ctrl-C and SIGTERM are
 
 
 class WorkerPool(ABC):
-    """Slots of long-lived workers, one chunk at a time each, fed from a queue as they become free.
+    """Slots of long-lived workers, up to PIPELINE_DEPTH chunks in flight each, fed from a queue.
 
-    A worker lost mid-chunk is replaced in its slot and its chunk goes back to the front of the queue;
-    until the replacement is up, the other slots take the work (a lost node may not come back).
-    Subclasses say how to start a worker, hand it a chunk and wait; each returns a token (hashable)
-    that `_wait` reports when the worker is ready or its chunk is done.
+    A chunk goes to the slot with the fewest chunks in flight, so near a generation's end the last
+    chunks go to idle workers before any queues behind a busy one. A worker lost mid-chunk is
+    replaced in its slot and every chunk it held goes back to the front of the queue; until the
+    replacement is up, the other slots take the work (a lost node may not come back). Subclasses say
+    how to start a worker, hand it a chunk and wait; each returns a token (hashable) that `_wait`
+    reports when the worker is ready or its chunk is done. A worker runs its chunks in the order
+    it got them.
     """
 
     def __init__(self, size: int) -> None:
@@ -74,7 +82,7 @@ class WorkerPool(ABC):
             raise ValueError(f"workers must be >= 1, got {size}")
         self.size = size
         self.lost = 0  # workers lost over the pool's life
-        self._idle: deque[int] = deque()
+        self._in_flight: dict[int, int] = {}  # slot -> chunks it holds, for the slots that are up
         self._starting = {self._start(slot): slot for slot in range(size)}
 
     @abstractmethod
@@ -83,7 +91,7 @@ class WorkerPool(ABC):
 
     @abstractmethod
     def _submit(self, slot: int, chunk: EpisodeBatch) -> Hashable:
-        """Hand `chunk` to the idle worker in `slot`."""
+        """Hand `chunk` to the worker in `slot`, behind the chunks it already holds."""
 
     @abstractmethod
     def _wait(self, tokens: list[Hashable], timeout: float) -> Hashable | None:
@@ -101,6 +109,13 @@ class WorkerPool(ABC):
     @abstractmethod
     def close(self) -> None: ...
 
+    def _free_slot(self) -> int | None:
+        """The slot up with the fewest chunks in flight, if it can take one more."""
+        if not self._in_flight:
+            return None
+        slot = min(self._in_flight, key=self._in_flight.__getitem__)
+        return slot if self._in_flight[slot] < PIPELINE_DEPTH else None
+
     def run(self, chunks: list[EpisodeBatch]) -> list[EpisodeResults]:
         """Every chunk's results, in the order of `chunks`."""
         results: list[Any] = [None] * len(chunks)
@@ -109,9 +124,10 @@ class WorkerPool(ABC):
         losses = 0
         progress = time.monotonic()
         while queue or running:
-            while queue and self._idle:
-                slot, index = self._idle.popleft(), queue.popleft()
+            while queue and (slot := self._free_slot()) is not None:
+                index = queue.popleft()
                 running[self._submit(slot, chunks[index])] = (slot, index)
+                self._in_flight[slot] += 1
             token = self._wait([*running, *self._starting], POLL_S)
             if token is None:
                 self._check_stalled(time.monotonic() - progress)
@@ -125,13 +141,18 @@ class WorkerPool(ABC):
                 self.lost += 1
                 if losses > LOSSES_PER_SLOT * self.size:
                     raise RuntimeError(f"{losses} workers lost while evaluating one batch of chunks") from err
-                if index is not None:
-                    queue.appendleft(index)
+                held = [index] if index is not None else []
+                for other in [t for t, (s, _) in running.items() if s == slot]:
+                    held.append(running.pop(other)[1])
+                queue.extendleft(sorted(held, reverse=True))
+                self._in_flight.pop(slot, None)
                 self._starting[self._start(slot)] = slot
                 continue
-            if index is not None:
+            if index is None:
+                self._in_flight[slot] = 0
+            else:
                 results[index] = outcome
-            self._idle.append(slot)
+                self._in_flight[slot] -= 1
         return results
 
 

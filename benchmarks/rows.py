@@ -4,7 +4,7 @@ A short training run's policy-driven batches are recorded, then run again in thi
 the continuously batched evaluator with 1, 2, 4, ... rows, cut into the chunks a pool of W workers
 would get; the same episodes are replayed with their recorded actions in one raw environment. Every
 number comes from this invocation, alternating widths and the replay, so the ratios hold on a noisy
-machine. lockstep.ROWS (no extractor) and ROWS_WITH_EXTRACTOR are chosen from this.
+machine. The default of parallel.rows is chosen from this.
 
     python benchmarks/rows.py --conditions EtE,StS --rows 1,2,4,8,16
 """
@@ -55,8 +55,7 @@ def serve_seconds(spec, batches, workers: int, rows: int) -> float:
     from evofeat.rollout import lockstep
     from evofeat.rollout.pool import chunks_per_worker
 
-    lockstep.ROWS = lockstep.ROWS_WITH_EXTRACTOR = rows
-    evaluator = lockstep.LockstepEvaluator(spec)
+    evaluator = lockstep.LockstepEvaluator(replace(spec, rows=rows))
     chunks = [c for b in batches for c in b.split(workers * chunks_per_worker(b))]
     evaluator.run(replace(chunks[0], record=False))  # warm-up: the first episodes of a process are slower
     start = time.perf_counter()

@@ -11,7 +11,7 @@ from evofeat.nets.mlp_policy import MLPPolicy
 from evofeat.rollout import lockstep
 from evofeat.rollout.lockstep import EpisodeBatch, EvaluatorSpec, LockstepEvaluator
 
-SPEC = EvaluatorSpec("evofeat/Walker2DBullet-v0", hidden=8, max_steps=60, action_noise=0.01)
+SPEC = EvaluatorSpec("evofeat/Walker2DBullet-v0", hidden=8, max_steps=60, action_noise=0.01, rows=3)
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +64,7 @@ def serve(evaluator, chunks, arrive_after=0):
 
 
 @pytest.mark.parametrize("kind", [None, "AE-FM", "StS"])
-def test_every_episode_equals_its_run_alone_whatever_rows_and_chunks_it_shared(evaluator, kind, monkeypatch):
-    monkeypatch.setattr(lockstep, "ROWS", 3)
-    monkeypatch.setattr(lockstep, "ROWS_WITH_EXTRACTOR", 3)
+def test_every_episode_equals_its_run_alone_whatever_rows_and_chunks_it_shared(evaluator, kind):
     extractor = None if kind is None else weights(kind, evaluator)
     chunks = [
         batch(evaluator, extractor, [11, 12, 13, 14, 15], scale=30.0),
@@ -90,20 +88,14 @@ def test_every_episode_equals_its_run_alone_whatever_rows_and_chunks_it_shared(e
 
 
 def test_rows_stay_full_while_episodes_wait_and_chunks_of_another_kind_wait_for_the_rows(evaluator, monkeypatch):
-    monkeypatch.setattr(lockstep, "ROWS", 3)
-    steps, starts = [], []
-    original_step, original_start = lockstep._Rows.step, lockstep._Rows.start
+    steps = []
+    original_step = lockstep._Rows.step
 
     def counting_step(rows):
         steps.append((rows.active.size + len(rows._started), rows.random))
         original_step(rows)
 
-    def recording_start(rows, chunk):
-        starts.append(rows.active.size + len(rows._started))
-        return original_start(rows, chunk)
-
     monkeypatch.setattr(lockstep._Rows, "step", counting_step)
-    monkeypatch.setattr(lockstep._Rows, "start", recording_start)
     policy = [batch(evaluator, None, [41 + i for i in range(4)], scale=30.0) for _ in range(3)]
     random = EpisodeBatch(np.zeros((2, 0)), np.array([51, 52]), random_actions=True)
     results = serve(evaluator, [policy[0], policy[1], random, policy[2]])
@@ -113,7 +105,7 @@ def test_rows_stay_full_while_episodes_wait_and_chunks_of_another_kind_wait_for_
     kinds = [random_rows for _, random_rows in steps]
     first, last = kinds.index(True), len(kinds) - 1 - kinds[::-1].index(True)
     assert all(kinds[first : last + 1]) and not any(kinds[:first]) and not any(kinds[last + 1 :])
-    # with 8 policy episodes before the random chunk, the rows were full until at most 2 were left
+    # 8 policy episodes came before the random chunk: the rows were full for the first half of their steps
     full = [n for n, random_rows in steps[:first] if not random_rows]
     assert full[: len(full) // 2] == [3] * (len(full) // 2)
     assert sum(n for n, _ in steps) == total  # every row-step was one environment step

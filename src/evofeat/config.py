@@ -144,6 +144,9 @@ class ParallelSection(_Section):
     trainer_cpus: float = Field(
         1.0, ge=0, description="ray clusters, experiment --parallel-runs: CPUs each run's trainer actor reserves"
     )
+    rows: int = Field(
+        1, ge=1, le=32, description="episodes each worker steps together, refilled as they end (benchmarks/rows.py)"
+    )
 
 
 class LogSection(_Section):

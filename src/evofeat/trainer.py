@@ -56,6 +56,7 @@ def evaluator_spec(config: Config) -> EvaluatorSpec:
         max_steps=int(config.eval.max_steps),
         action_noise=config.policy.action_noise,
         env_kwargs=tuple(sorted(config.env_kwargs.items())),
+        rows=config.parallel.rows,
     )
 
 

@@ -7,7 +7,9 @@ import importlib.util
 import itertools
 import multiprocessing as mp
 import os
+import queue
 import signal
+import threading
 import traceback
 import typing
 from collections.abc import Hashable, Iterator
@@ -55,6 +57,35 @@ def single_threaded_env() -> Iterator[None]:
                 os.environ[name] = value
 
 
+class Inbox:
+    """The driver's chunks, read by a thread as soon as they come.
+
+    With two chunks in flight a worker must always be reading: a driver sending the next chunk and
+    a worker sending a result, each larger than the pipe's buffer, would otherwise each wait for the
+    other to read. The driver hanging up is end-of-file, raised as EOFError to the worker."""
+
+    def __init__(self, conn: Connection) -> None:
+        self._chunks: queue.SimpleQueue[EpisodeBatch | None] = queue.SimpleQueue()
+        threading.Thread(target=self._read, args=(conn,), daemon=True).start()
+
+    def _read(self, conn: Connection) -> None:
+        try:
+            while True:
+                self._chunks.put(conn.recv())
+        except (EOFError, OSError):
+            self._chunks.put(None)
+
+    def receive(self, block: bool) -> EpisodeBatch | None:
+        """The next chunk; None when none has come yet and `block` is False."""
+        try:
+            chunk = self._chunks.get(block)
+        except queue.Empty:
+            return None
+        if chunk is None:
+            raise EOFError
+        return chunk
+
+
 def _serve(conn: Connection, spec: EvaluatorSpec) -> None:
     """A worker process: say it is ready, then run chunks, in order, until the driver hangs up. Errors go back
     as tracebacks (an exception may not pickle) and end the worker."""
@@ -66,10 +97,10 @@ def _serve(conn: Connection, spec: EvaluatorSpec) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
         evaluator = LockstepEvaluator(spec)
+        inbox = Inbox(conn)
         conn.send(("ok", None))
-        # a chunk already in the pipe fills rows freed by the one running (continuous batching);
-        # the driver hanging up is end-of-file on recv
-        evaluator.serve(lambda block: conn.recv() if block or conn.poll() else None, lambda r: conn.send(("ok", r)))
+        # a chunk already received fills rows freed by the one running (continuous batching)
+        evaluator.serve(inbox.receive, lambda r: conn.send(("ok", r)))
     except EOFError:
         return
     except Exception:

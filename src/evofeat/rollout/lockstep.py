@@ -21,11 +21,6 @@ from evofeat.seeding import Purpose
 
 
 MAX_ENVS = 32
-# Rows stepped together. Every pybullet world stepped in turn costs cache (replaying the same actions
-# over 40 worlds interleaved ran ~25% slower than over one), so without an extractor, whose batched
-# numpy work shrinks per row as rows are added, few rows are fastest.
-ROWS = 1
-ROWS_WITH_EXTRACTOR = 8
 StepHook = Callable[[int, gymnasium.Env], None]
 
 
@@ -96,7 +91,10 @@ class EpisodeResults:
 class EvaluatorSpec:
     """Everything a worker needs to build its evaluator (small and picklable).
 
-    `env_kwargs` are passed to gymnasium.make (e.g. the racecar's track_seed)."""
+    `env_kwargs` are passed to gymnasium.make (e.g. the racecar's track_seed). `rows`: episodes
+    stepped together (at most MAX_ENVS). More rows share the policy's and the extractor's numpy
+    calls, but every pybullet world stepped in turn costs cache: on the 2-vCPU machines we measure on
+    one row was fastest for EtE and for StS alike (benchmarks/rows.py). Results never depend on it."""
 
     env_id: str
     hidden: int
@@ -104,6 +102,7 @@ class EvaluatorSpec:
     action_noise: float
     env_kwargs: tuple[tuple[str, Any], ...] = ()
     render_mode: str | None = None
+    rows: int = 1
 
 
 def env_dimensions(env: gymnasium.Env) -> tuple[int, int]:
@@ -244,7 +243,7 @@ class _Chunk:
 
 
 class _Rows:
-    """ROWS environments stepped together, each playing an episode of some chunk.
+    """spec.rows environments stepped together, each playing an episode of some chunk.
 
     Per-episode accumulators live per row and go to the episode's chunk when it ends; the policy's
     parameters, the normalisation and the collect flags of the rows in use are gathered again only
@@ -256,7 +255,7 @@ class _Rows:
         self.kernel = evaluator.kernel(batch.extractor)
         self.random = batch.random_actions
         self.act_low, self.act_high = evaluator.act_low, evaluator.act_high
-        self.width = min(ROWS_WITH_EXTRACTOR if batch.extractor is not None else ROWS, MAX_ENVS)
+        self.width = max(1, min(self.spec.rows, MAX_ENVS))
         self.fresh_env = evaluator.fresh_env
         self.envs: list[gymnasium.Env | None] = [None] * self.width
         width = self.width

@@ -53,10 +53,10 @@ def serve_seconds(spec, batches, workers: int, rows: int) -> float:
     """Seconds to serve every batch's chunks (as a pool of `workers` cuts them) through one
     evaluator with `rows` rows."""
     from evofeat.rollout import lockstep
-    from evofeat.rollout.pool import chunks_per_worker
+    from evofeat.rollout.pool import CHUNKS_PER_WORKER
 
     evaluator = lockstep.LockstepEvaluator(replace(spec, rows=rows))
-    chunks = [c for b in batches for c in b.split(workers * chunks_per_worker(b))]
+    chunks = [c for b in batches for c in b.split(workers * CHUNKS_PER_WORKER)]
     evaluator.run(replace(chunks[0], record=False))  # warm-up: the first episodes of a process are slower
     start = time.perf_counter()
     queue = iter(chunks)

@@ -10,6 +10,7 @@
 All run in this invocation on the same cores, so their ratios are meaningful on a noisy machine.
 
     python benchmarks/throughput.py --env walker2d --steps 200000 --workers 1,2 --backend ray --conditions EtE,StS
+    python benchmarks/throughput.py --steps 100000 --workers 2 --conditions EtE,StS --repeats 3
 """
 
 from __future__ import annotations
@@ -180,6 +181,7 @@ def main() -> None:
     parser.add_argument("--workers", default="1,2", help="comma-separated worker counts; 1 and 2 give the scaling efficiency")
     parser.add_argument("--backend", default="processes", choices=["serial", "processes", "ray"])
     parser.add_argument("--conditions", default="EtE", help="comma-separated, e.g. EtE,StS,StS*")
+    parser.add_argument("--repeats", type=int, default=1, help="trainings (each with its replay) per condition and worker count")
     args = parser.parse_args()
 
     from evofeat.envs import resolve_env_id
@@ -201,14 +203,21 @@ def main() -> None:
     trained: dict[tuple[str, int], float] = {}
     for condition in conditions:
         for w in counts:
-            r = training_throughput(args.env, condition, args.steps, w, args.backend)
-            trained[condition, w] = r["steps_per_s"]
-            print(
-                f"  {condition:<10} {w:7d} {r['steps_per_s']:9,.0f} {r['steps_per_s'] / raw[w][0]:7.3f} "
-                f"{r['replay_steps_per_s']:9,.0f} {r['ran_steps_per_s'] / r['replay_steps_per_s']:7.3f} {r['generations']:5d} "
-                f"{r['generation_s']:7.3f} {r['feature_train_s']:10.3f} {r['pretrain_s']:10.1f}"
-                + (f"  ({r['unused_steps']:,} steps ran unused)" if r["unused_steps"] else "")
-            )
+            ratios, speeds = [], []
+            for _ in range(args.repeats):  # each training next to its own replay: the machine's speed drifts
+                r = training_throughput(args.env, condition, args.steps, w, args.backend)
+                ratios.append(r["ran_steps_per_s"] / r["replay_steps_per_s"])
+                speeds.append(r["steps_per_s"])
+                print(
+                    f"  {condition:<10} {w:7d} {r['steps_per_s']:9,.0f} {r['steps_per_s'] / raw[w][0]:7.3f} "
+                    f"{r['replay_steps_per_s']:9,.0f} {ratios[-1]:7.3f} {r['generations']:5d} "
+                    f"{r['generation_s']:7.3f} {r['feature_train_s']:10.3f} {r['pretrain_s']:10.1f}"
+                    + (f"  ({r['unused_steps']:,} steps ran unused)" if r["unused_steps"] else "")
+                )
+            trained[condition, w] = float(np.median(speeds))
+            if args.repeats > 1:
+                print(f"  {condition:<10} {w:7d} /replay median of {args.repeats}: {np.median(ratios):.3f} "
+                      f"(min {min(ratios):.3f}, max {max(ratios):.3f})")
     if {1, 2} <= set(counts):
         print("(c) scaling efficiency, throughput(2) / (2 x throughput(1)):")
         print(f"  raw environment: {scaling_efficiency(raw[1][0], raw[2][0]):.3f}")

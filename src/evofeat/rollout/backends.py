@@ -7,14 +7,17 @@ import importlib.util
 import itertools
 import multiprocessing as mp
 import os
-import queue
+import selectors
 import signal
-import threading
+import socket
+import struct
+import time
 import traceback
 import typing
 from collections.abc import Hashable, Iterator
 from contextlib import contextmanager
-from multiprocessing.connection import Connection, wait
+from multiprocessing.connection import Connection
+from multiprocessing.reduction import ForkingPickler
 from typing import Any
 
 from evofeat.config import ParallelSection
@@ -57,35 +60,6 @@ def single_threaded_env() -> Iterator[None]:
                 os.environ[name] = value
 
 
-class Inbox:
-    """The driver's chunks, read by a thread as soon as they come.
-
-    With two chunks in flight a worker must always be reading: a driver sending the next chunk and
-    a worker sending a result, each larger than the pipe's buffer, would otherwise each wait for the
-    other to read. The driver hanging up is end-of-file, raised as EOFError to the worker."""
-
-    def __init__(self, conn: Connection) -> None:
-        self._chunks: queue.SimpleQueue[EpisodeBatch | None] = queue.SimpleQueue()
-        threading.Thread(target=self._read, args=(conn,), daemon=True).start()
-
-    def _read(self, conn: Connection) -> None:
-        try:
-            while True:
-                self._chunks.put(conn.recv())
-        except (EOFError, OSError):
-            self._chunks.put(None)
-
-    def receive(self, block: bool) -> EpisodeBatch | None:
-        """The next chunk; None when none has come yet and `block` is False."""
-        try:
-            chunk = self._chunks.get(block)
-        except queue.Empty:
-            return None
-        if chunk is None:
-            raise EOFError
-        return chunk
-
-
 def _serve(conn: Connection, spec: EvaluatorSpec) -> None:
     """A worker process: say it is ready, then run chunks, in order, until the driver hangs up. Errors go back
     as tracebacks (an exception may not pickle) and end the worker."""
@@ -97,10 +71,10 @@ def _serve(conn: Connection, spec: EvaluatorSpec) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
         evaluator = LockstepEvaluator(spec)
-        inbox = Inbox(conn)
         conn.send(("ok", None))
-        # a chunk already received fills rows freed by the one running (continuous batching)
-        evaluator.serve(inbox.receive, lambda r: conn.send(("ok", r)))
+        # a chunk already in the pipe fills rows freed by the one running (continuous batching);
+        # the driver hanging up is end-of-file on recv
+        evaluator.serve(lambda block: conn.recv() if block or conn.poll() else None, lambda r: conn.send(("ok", r)))
     except EOFError:
         return
     except Exception:
@@ -113,6 +87,12 @@ class ProcessPool(WorkerPool):
     Unlike multiprocessing.Pool, which hangs when a worker is killed mid-task, a dead worker shows
     as end-of-file on its pipe: the pool restarts it and runs its chunks again. A token is (slot,
     number): a worker answers in the order it was asked, so its oldest token is the one answered.
+
+    The driver never blocks writing a chunk: what the pipe cannot take yet is kept and written
+    while the driver waits for results. With two chunks in flight, a driver blocked sending the
+    next chunk and a worker blocked sending a result, both larger than the pipe's buffers, would
+    each wait for the other. (A reader thread in the worker avoids that too, but slowed StS
+    workers by 15%.)
     """
 
     def __init__(self, spec: EvaluatorSpec, size: int) -> None:
@@ -120,6 +100,8 @@ class ProcessPool(WorkerPool):
         self._context = mp.get_context("spawn")
         self._processes: dict[int, mp.process.BaseProcess] = {}
         self._conns: dict[int, Connection] = {}
+        self._sockets: dict[int, socket.socket] = {}  # the pipes' driver ends, for writes that never block
+        self._unsent: dict[int, bytes] = {}
         self._numbers = itertools.count()
         super().__init__(size)
 
@@ -135,23 +117,49 @@ class ProcessPool(WorkerPool):
             start_without_main(process)
         child.close()
         self._processes[slot], self._conns[slot] = process, parent
+        self._sockets[slot] = socket.socket(fileno=os.dup(parent.fileno()))
+        self._unsent[slot] = b""
         return slot, next(self._numbers)
 
     def _submit(self, slot: int, chunk: EpisodeBatch) -> tuple[int, int]:
-        try:
-            self._conns[slot].send(chunk)
-        except OSError:
-            pass  # the worker is gone: its pipe is at end-of-file and _outcome says so
+        data = ForkingPickler.dumps(chunk)  # framed as Connection.send frames it, for the worker's recv
+        self._unsent[slot] += struct.pack("!i", len(data)) + bytes(data)
+        self._write(slot)
         return slot, next(self._numbers)
+
+    def _write(self, slot: int) -> None:
+        """As much of the slot's unsent bytes as its pipe takes now."""
+        unsent = self._unsent[slot]
+        try:
+            while unsent:
+                unsent = unsent[self._sockets[slot].send(unsent, socket.MSG_DONTWAIT) :]
+        except BlockingIOError:
+            pass
+        except OSError:
+            unsent = b""  # the worker is gone: its pipe is at end-of-file and _outcome says so
+        self._unsent[slot] = unsent
 
     def _wait(self, tokens: list[Hashable], timeout: float) -> Hashable | None:
         oldest: dict[int, tuple[int, int]] = {}
         for slot, number in typing.cast(list[tuple[int, int]], tokens):
             if slot not in oldest or number < oldest[slot][1]:
                 oldest[slot] = (slot, number)
-        by_conn = {self._conns[slot]: token for slot, token in oldest.items()}
-        ready = wait(list(by_conn), timeout)
-        return by_conn[ready[0]] if ready else None
+        deadline = time.monotonic() + timeout
+        while True:
+            writing = [slot for slot, unsent in self._unsent.items() if unsent]
+            with selectors.DefaultSelector() as selector:
+                for slot, token in oldest.items():
+                    selector.register(self._conns[slot], selectors.EVENT_READ, token)
+                for slot in writing:  # the socket is a second descriptor of the pipe: registered apart
+                    selector.register(self._sockets[slot], selectors.EVENT_WRITE, None)
+                events = selector.select(max(0.0, deadline - time.monotonic()))
+            for slot in writing:
+                self._write(slot)
+            ready = [key.data for key, mask in events if mask & selectors.EVENT_READ]
+            if ready:
+                return ready[0]
+            if time.monotonic() >= deadline:
+                return None
 
     def _outcome(self, token: Hashable) -> Any:
         slot = typing.cast(tuple[int, int], token)[0]
@@ -166,6 +174,8 @@ class ProcessPool(WorkerPool):
         return payload
 
     def _stop(self, slot: int) -> None:
+        self._sockets.pop(slot).close()
+        self._unsent.pop(slot, None)
         self._conns[slot].close()
         process = self._processes[slot]
         process.terminate()

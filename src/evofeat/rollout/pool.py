@@ -17,10 +17,9 @@ from typing import Any, Protocol
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
 
 # Episodes end at different times: several chunks per worker, handed out as workers become free,
-# keep the cores busy to the end of a generation. An extractor's per-step numpy work is mostly
-# call overhead shared by the chunk's episodes, so with one, chunks stay larger (~10 episodes).
+# keep the cores busy to the end of a generation. (Rows stepped together are not bound by chunks: a
+# process worker refills rows from the next chunk it holds.)
 CHUNKS_PER_WORKER = 8
-CHUNKS_PER_WORKER_WITH_EXTRACTOR = 2
 
 # Chunks in flight per worker: the next one already waits in its pipe (or its actor's queue) when a
 # chunk ends, so a worker never blocks between chunks. On the 2-vCPU VMs we measure on, a worker that
@@ -48,10 +47,6 @@ class Backend(Protocol):
         ...
 
     def close(self) -> None: ...
-
-
-def chunks_per_worker(batch: EpisodeBatch) -> int:
-    return CHUNKS_PER_WORKER if batch.extractor is None else CHUNKS_PER_WORKER_WITH_EXTRACTOR
 
 
 class WorkerLost(Exception):
@@ -167,7 +162,7 @@ class PoolBackend:
         return self.evaluate_many([batch])[0]
 
     def evaluate_many(self, batches: list[EpisodeBatch]) -> list[EpisodeResults]:
-        split = [b.split(self.workers * chunks_per_worker(b)) for b in batches]
+        split = [b.split(self.workers * CHUNKS_PER_WORKER) for b in batches]
         results = iter(self.pool.run([c for chunks in split for c in chunks]))
         return [EpisodeResults.concatenate([next(results) for _ in chunks]) for chunks in split]
 

@@ -117,7 +117,7 @@ class Recording:
         return out
 
 
-def training_throughput(env: str, condition: str, steps: int, workers: int, backend: str) -> dict[str, float]:
+def training_throughput(env: str, condition: str, steps: int, workers: int, backend: str, rows: int = 1) -> dict[str, float]:
     """Steps/s of the generations alone (the initial dataset and pre-training are timed apart),
     and of replaying their episodes in the raw environment."""
     from evofeat.config import load_config
@@ -131,6 +131,7 @@ def training_throughput(env: str, condition: str, steps: int, workers: int, back
         ("run", "steps"): steps,
         ("parallel", "workers"): workers,
         ("parallel", "backend"): backend,
+        ("parallel", "rows"): rows,
         ("features", "random_episodes"): 1000,
         ("features", "pretrain_epochs"): 1,
     }
@@ -181,6 +182,7 @@ def main() -> None:
     parser.add_argument("--workers", default="1,2", help="comma-separated worker counts; 1 and 2 give the scaling efficiency")
     parser.add_argument("--backend", default="processes", choices=["serial", "processes", "ray"])
     parser.add_argument("--conditions", default="EtE", help="comma-separated, e.g. EtE,StS,StS*")
+    parser.add_argument("--rows", type=int, default=1, help="parallel.rows: episodes each worker steps together")
     parser.add_argument("--repeats", type=int, default=1, help="trainings (each with its replay) per condition and worker count")
     args = parser.parse_args()
 
@@ -189,7 +191,7 @@ def main() -> None:
     env_id = resolve_env_id(args.env)
     counts = [int(w) for w in args.workers.split(",")]
     conditions = args.conditions.split(",")
-    print(f"env {env_id}, {args.steps:,} steps per run, workers {args.workers}, backend {args.backend}")
+    print(f"env {env_id}, {args.steps:,} steps per run, workers {args.workers}, backend {args.backend}, rows {args.rows}")
     raw = {w: raw_throughput(env_id, args.steps, w) for w in counts}
     for w, (steps_per_s, length) in raw.items():
         print(f"(a) raw random actions, {w} processes: {steps_per_s:,.0f} steps/s (mean episode {length:.1f} steps)")
@@ -205,7 +207,7 @@ def main() -> None:
         for w in counts:
             ratios, speeds = [], []
             for _ in range(args.repeats):  # each training next to its own replay: the machine's speed drifts
-                r = training_throughput(args.env, condition, args.steps, w, args.backend)
+                r = training_throughput(args.env, condition, args.steps, w, args.backend, args.rows)
                 ratios.append(r["ran_steps_per_s"] / r["replay_steps_per_s"])
                 speeds.append(r["steps_per_s"])
                 print(

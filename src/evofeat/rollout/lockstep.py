@@ -1,7 +1,8 @@
-"""Step K environments in lockstep with one batched policy forward pass per step (DESIGN §1, §8).
+"""Step environments in lockstep, continuously batched: one policy (and extractor) forward pass per
+step for the rows in use, and an ended episode's row takes the next episode waiting (DESIGN §1, §8).
 
-The physics step is the floor; what we add per step is one matrix product over the K individuals
-still running, so per-individual overhead shrinks as K grows.
+The physics step is the floor. More rows share the numpy calls, but each pybullet world stepped in
+turn costs cache; `EvaluatorSpec.rows` (parallel.rows) sets how many, and results never depend on it.
 """
 
 from __future__ import annotations

@@ -32,9 +32,8 @@ def batch(evaluator, extractor, seeds, scale=1.0, **fields):
     policy = MLPPolicy(features, evaluator.act_dim, SPEC.hidden)
     rng = np.random.default_rng(int(seeds[0]))
     params = np.stack([policy.initial_params(rng) * scale for _ in seeds])
-    d = features
     return EpisodeBatch(
-        params, np.asarray(seeds), norm_mean=np.full(d, 0.1), norm_inv_std=np.full(d, 0.9),
+        params, np.asarray(seeds), norm_mean=np.full(features, 0.1), norm_inv_std=np.full(features, 0.9),
         collect=np.arange(len(seeds)) % 2 == 0, extractor=extractor, **fields,
     )
 

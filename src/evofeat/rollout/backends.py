@@ -61,8 +61,8 @@ def single_threaded_env() -> Iterator[None]:
 
 
 def _serve(conn: Connection, spec: EvaluatorSpec) -> None:
-    """A worker process: say it is ready, then run chunks, in order, until the driver hangs up. Errors go back
-    as tracebacks (an exception may not pickle) and end the worker."""
+    """A worker process: say it is ready, then run chunks, in order, until the driver hangs up.
+    Errors go back as tracebacks (an exception may not pickle) and end the worker."""
     # The driver stops its workers: Ctrl-C or a closed terminal (sent to the whole process group)
     # must not kill one mid-chunk first, and terminate() must work even if the driver, stopping,
     # already ignores SIGTERM (ignored signals are inherited).
@@ -129,15 +129,16 @@ class ProcessPool(WorkerPool):
 
     def _write(self, slot: int) -> None:
         """As much of the slot's unsent bytes as its pipe takes now."""
-        unsent = self._unsent[slot]
+        unsent, sent = self._unsent[slot], 0
         try:
-            while unsent:
-                unsent = unsent[self._sockets[slot].send(unsent, socket.MSG_DONTWAIT) :]
+            with memoryview(unsent) as view:  # partial sends without copying what is left each time
+                while sent < len(unsent):
+                    sent += self._sockets[slot].send(view[sent:], socket.MSG_DONTWAIT)
         except BlockingIOError:
             pass
         except OSError:
-            unsent = b""  # the worker is gone: its pipe is at end-of-file and _outcome says so
-        self._unsent[slot] = unsent
+            sent = len(unsent)  # the worker is gone: its pipe is at end-of-file and _outcome says so
+        self._unsent[slot] = unsent[sent:]
 
     def _wait(self, tokens: list[Hashable], timeout: float) -> Hashable | None:
         oldest: dict[int, tuple[int, int]] = {}

@@ -205,7 +205,7 @@ class LockstepEvaluator:
             if not waiting and (idle or rows.free):
                 batch = receive(idle)
                 if batch is not None:
-                    chunk = _Chunk(batch, self.kernel(batch.extractor).feature_dim, self.act_dim)
+                    chunk = _Chunk(batch, self.kernel(batch.extractor).feature_dim)
                     unsent.append(chunk)
                     if len(batch):
                         waiting.append(chunk)
@@ -230,9 +230,9 @@ class LockstepEvaluator:
 class _Chunk:
     """A chunk's episodes, started in order, and its results, filled in as they end."""
 
-    def __init__(self, batch: EpisodeBatch, feature_dim: int, act_dim: int) -> None:
+    def __init__(self, batch: EpisodeBatch, feature_dim: int) -> None:
         k = len(batch)
-        self.batch, self.act_dim, self.started, self.left = batch, act_dim, 0, k
+        self.batch, self.started, self.left = batch, 0, k
         self.results = EpisodeResults(
             np.zeros(k), np.zeros(k, dtype=np.int64), np.zeros((k, feature_dim)), np.zeros((k, feature_dim)),
             np.zeros(k), [None] * k if batch.record else None,  # type: ignore[list-item]
@@ -256,10 +256,9 @@ class _Rows:
         self.kernel = evaluator.kernel(batch.extractor)
         self.random = batch.random_actions
         self.act_low, self.act_high = evaluator.act_low, evaluator.act_high
-        self.width = max(1, min(self.spec.rows, MAX_ENVS))
+        width = self.width = max(1, min(self.spec.rows, MAX_ENVS))
         self.fresh_env = evaluator.fresh_env
-        self.envs: list[gymnasium.Env | None] = [None] * self.width
-        width = self.width
+        self.envs: list[gymnasium.Env | None] = [None] * width
         self.kernel.reserve(width)
         self.policy = MLPPolicy(self.kernel.feature_dim, evaluator.act_dim, self.spec.hidden)
         d = self.kernel.feature_dim
@@ -378,7 +377,7 @@ class _Rows:
         results.input_count[j] = self.input_count[row]
         if self.trajectories[row] is not None:
             o, a = self.trajectories[row]
-            results.trajectories[j] = (np.array(o), np.array(a).reshape(len(a), chunk.act_dim))
+            results.trajectories[j] = (np.array(o), np.array(a).reshape(len(a), len(self.act_low)))
         self.episode[row] = self.trajectories[row] = self.rngs[row] = None
         chunk.left -= 1
 

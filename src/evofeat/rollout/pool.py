@@ -1,9 +1,10 @@
 """A pool of long-lived workers that the process and Ray backends share.
 
 A pool backend splits a batch into contiguous chunks and hands them to workers, two at a time each
-(PIPELINE_DEPTH); each worker runs its chunks' episodes continuously batched (rollout.lockstep). Every episode depends only on (params, seed, normalisation),
-so results do not depend on the number of workers, on which worker ran which chunk, or on whether a
-chunk had to run twice because its first worker died.
+(PIPELINE_DEPTH); each worker runs its chunks' episodes continuously batched (rollout.lockstep).
+Every episode depends only on (params, seed, normalisation), so results do not depend on the number
+of workers, on which worker ran which chunk, or on whether a chunk had to run twice because its
+first worker died.
 """
 
 from __future__ import annotations

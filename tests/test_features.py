@@ -91,6 +91,41 @@ def test_kernel_rows_do_not_depend_on_the_batch():
         np.testing.assert_array_equal(single.features(np.arange(1), obs[k : k + 1])[0], together[k])
 
 
+def test_staggered_windows_equal_each_window_run_alone_bit_for_bit():
+    """The sequence kernel advances five windows with one LSTM step; a feature must equal, to the
+    last bit, the window o_{t-4..t} (o_0 repeated at the start) run from a zero state on its own
+    (input projection plus recurrent product, as the kernel has always computed a window), also
+    for rows stepped in subsets and restarted mid-way."""
+    from evofeat.nets.feature_kernels import lstm_cell, rowwise_matmul
+
+    ex = extractor("StS")
+    kernel = make_kernel(ex.export(), OBS)
+    rng = np.random.default_rng(2)
+    kernel.reserve(3)
+    windows = {}
+
+    def begin(row, o):
+        kernel.start_rows(np.array([row]), o[None])
+        windows[row] = [o] * 4
+
+    for row in range(3):
+        begin(row, rng.normal(size=OBS))
+    for t in range(40):
+        rows = np.arange(3) if t % 3 else np.array([0, 2])
+        obs = rng.normal(0.3, 2.0, (len(rows), OBS))
+        got = kernel.features(rows, obs)
+        for k, row in enumerate(rows):
+            windows[row] = windows[row][-4:] + [obs[k]]
+            std = [kernel.standardize(o[None]) for o in windows[row]]
+            projected = [rowwise_matmul(x, kernel.w_ih) + kernel.enc_b for x in std]
+            h, c = lstm_cell(projected[0], np.zeros((1, kernel.feature_dim)))
+            for p in projected[1:]:
+                h, c = lstm_cell(p + rowwise_matmul(h, kernel.w_hh), c)
+            np.testing.assert_array_equal(got[k], h[0])
+        if t % 7 == 3:
+            begin(1, rng.normal(size=OBS))
+
+
 @pytest.mark.parametrize("kind", ["AE", "AE-FM", "StS", "FStS"])
 def test_training_brings_mse_well_below_data_variance(kind):
     torch.set_num_threads(1)

@@ -140,9 +140,13 @@ class SequenceKernel(_Standardized, Kernel):
     """StS and FStS: the encoder LSTM's final state over the window o_{t-4..t}; at an episode's
     start the window is filled with o_0.
 
-    The encoder restarts from a zero state on every window, so each step runs `window` LSTM steps.
-    What can be shared is shared: an observation's input projection W_ih·o + b is computed once,
-    when it enters the window, and the first step of a window needs no recurrent product.
+    The encoder restarts from a zero state on every window, so a feature needs `window` LSTM steps.
+    They are staggered rather than run in a row: the windows that will end at t..t+4 all read o_t
+    at step t, as their 5th, 4th, ..., 1st input, so one LSTM step over 5 rows advances all of
+    them, and the window that is complete gives the feature. Each row sees exactly the products
+    and gates a window run on its own would (row-wise products; a zero state's recurrent product
+    is exactly zero), at a fifth of the numpy calls. An observation's input projection
+    W_ih·o + b is computed once, for all five.
     """
 
     def __init__(self, arrays: dict[str, np.ndarray]) -> None:
@@ -152,24 +156,34 @@ class SequenceKernel(_Standardized, Kernel):
         self.w_ih, self.w_hh = np.ascontiguousarray(w[:n_in]), np.ascontiguousarray(w[n_in:])
         self.window = int(arrays["window"])
         self.feature_dim = self.enc_b.size // 4
-        self._projected = np.zeros((0, self.window, self.enc_b.size))
+        # per row, the states of the windows that have read window - 1, ..., 1, 0 of their inputs;
+        # the last is a new window's zero state and is never written
+        self._h = self._c = np.zeros((0, self.window, self.feature_dim))
 
     def _project(self, obs: np.ndarray) -> np.ndarray:
         return rowwise_matmul(self.standardize(obs), self.w_ih) + self.enc_b
 
     def reserve(self, rows: int) -> None:
-        self._projected = np.zeros((rows, self.window, self.enc_b.size))
+        self._h = np.zeros((rows, self.window, self.feature_dim))
+        self._c = np.zeros((rows, self.window, self.feature_dim))
 
     def start_rows(self, rows: np.ndarray, obs: np.ndarray) -> None:
-        self._projected[rows] = self._project(obs)[:, None, :]
+        """The windows in progress at t = 0 have read o_0 only, 1 to window - 1 times."""
+        projected = self._project(obs)
+        h, c = lstm_cell(projected, np.zeros((len(rows), self.feature_dim)))
+        for read in range(1, self.window):
+            self._h[rows, -1 - read], self._c[rows, -1 - read] = h, c
+            if read < self.window - 1:
+                h, c = lstm_cell(projected + rowwise_matmul(h, self.w_hh), c)
 
     def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        projected = np.concatenate([self._projected[rows, 1:], self._project(obs)[:, None, :]], axis=1)
-        self._projected[rows] = projected
-        h, c = lstm_cell(projected[:, 0], np.zeros((len(rows), self.feature_dim)))
-        for t in range(1, self.window):
-            h, c = lstm_cell(projected[:, t] + rowwise_matmul(h, self.w_hh), c)
-        return h
+        n, states = len(rows), (len(rows) * self.window, self.feature_dim)
+        gates = rowwise_matmul(self._h[rows].reshape(states), self.w_hh).reshape(n, self.window, -1)
+        gates += self._project(obs)[:, None, :]
+        h, c = lstm_cell(gates.reshape(states[0], -1), self._c[rows].reshape(states))
+        h, c = h.reshape(n, self.window, -1), c.reshape(n, self.window, -1)
+        self._h[rows, :-1], self._c[rows, :-1] = h[:, 1:], c[:, 1:]
+        return h[:, 0]
 
 
 KERNELS = {"AE": AEKernel, "AE-FM": AEFMKernel, "StS": SequenceKernel, "FStS": SequenceKernel}

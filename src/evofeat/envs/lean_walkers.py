@@ -179,15 +179,18 @@ def index_robot(client: int, robot: int, model: RobotModel) -> RobotIndex:
 
 
 class LeanWalkerBase(gymnasium.Env):
-    """One pybullet client per instance; each episode starts in a freshly built world.
+    """One pybullet client per instance; each episode starts with a freshly loaded robot.
 
     pybullet's restoreState puts back poses and speeds but keeps the contact manifolds (with their
     warm-start impulses) and the broadphase's pairs and cursors of the episode before, so an
     episode run after another one differs in the last bits, then in its return, from the same
     episode on a new environment (the reference has this flaw). Which episodes an environment ran
-    before depends on how a generation was split among workers, so a reset after any step rebuilds
-    the world instead (about 2.5 ms, some 10 physics steps): an episode depends on its seed and
-    actions alone. `evofeat_fresh_reset` tells the evaluator that reset guarantees this.
+    before depends on how a generation was split among workers, so a reset after any step removes
+    the robot, and with it every manifold and pair it was in, and loads it again: the static floor
+    keeps nothing of the episode, and an episode depends on its seed and actions alone
+    (tests/test_episode_history.py). Rebuilding the whole world, floor included, gives the same
+    episodes, but emptying pybullet's world alone costs about as much as loading the robot.
+    `evofeat_fresh_reset` tells the evaluator that reset guarantees this.
 
     Subclasses set MODEL and define `_outcome` (reward, termination and info of a step). After a
     reset or step, `torso_z`, `torso_rpy`, `mean_xy` and `contacts` describe the current state.
@@ -226,8 +229,8 @@ class LeanWalkerBase(gymnasium.Env):
         self.joints_at_limit = 0
 
     def _load_world(self) -> None:
-        """Floor and robot into an empty world (body ids are the same each time: the floor 0, the
-        robot 1). The world is then in the state the reference saves and restores at each reset."""
+        """Floor and robot into the empty world, in the reference's order (the floor is body 0, the
+        robot 1): the state the reference saves and restores at each reset."""
         self._floor = load_floor(self._client)
         self._robot = load_robot(self._client, self.MODEL)
         self._stepped = False
@@ -253,12 +256,13 @@ class LeanWalkerBase(gymnasium.Env):
         return np.array(self._contacts, np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        """Rebuild the world if it has been stepped (a new world is in the state the reference
+        """Load the robot again if it has been stepped (a new robot is in the state the reference
         restores), then set the joint positions drawn with the reference's np_random calls."""
         super().reset(seed=seed)
         if self._stepped:
-            empty_world(self._client)
-            self._load_world()
+            pb.removeBody(self._robot, physicsClientId=self._client)
+            self._robot = load_robot(self._client, self.MODEL)
+            self._stepped = False
         joints = self._index.joints
         positions = [
             [self.np_random.uniform(low=-INITIAL_JOINT_RANGE, high=INITIAL_JOINT_RANGE)] for _ in joints

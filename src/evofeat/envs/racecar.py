@@ -7,9 +7,11 @@ own (`evofeat.envs.track`), since the one of pybullet's demos is not in the pip 
 
 Speed is the point of most choices here: ground, walls as one static concave triangle mesh, and
 the car; rays see the walls alone through collision groups, so they need no filtering afterwards.
-A reset after any step builds the world again in the same client: moving the car back would keep
-pybullet's contact manifolds and broadphase pairs of the episode before, and with them make an
-episode depend on what its environment ran before (see lean_walkers.LeanWalkerBase).
+A reset after any step removes the car and loads it again: moving it back would keep pybullet's
+contact manifolds and broadphase pairs of the episode before, and with them make an episode depend
+on what its environment ran before (see lean_walkers.LeanWalkerBase). Ground and walls are static
+and keep nothing of an episode, so they are built once (the walls' triangle mesh is most of the
+cost of building the world).
 """
 
 from __future__ import annotations
@@ -87,7 +89,6 @@ class RacecarEnv(gymnasium.Env):
     def _build_world(self) -> None:
         cid = self._client
         pb.resetSimulation(physicsClientId=cid)
-        self._stepped = False
         pb.setGravity(0, 0, GRAVITY, physicsClientId=cid)
         pb.setTimeStep(TIME_STEP, physicsClientId=cid)
         # pairs in a fixed order, so an episode depends on its seed alone
@@ -117,6 +118,16 @@ class RacecarEnv(gymnasium.Env):
             else -1,
             physicsClientId=cid,
         )
+        for body, group, mask in (
+            (ground, GROUND_GROUP, CAR_GROUP),
+            (self._walls, WALL_GROUP, CAR_GROUP | RAY_GROUP),
+        ):
+            pb.setCollisionFilterGroupMask(body, -1, group, mask, physicsClientId=cid)
+        self._load_car()
+
+    def _load_car(self) -> None:
+        cid = self._client
+        self._stepped = False
         self._car = pb.loadURDF(
             os.path.join(pybullet_data.getDataPath(), "racecar", "racecar.urdf"), physicsClientId=cid
         )
@@ -130,11 +141,6 @@ class RacecarEnv(gymnasium.Env):
         self._rear = [joints[name] for name in REAR_WHEELS]
         self._steering = [joints[name] for name in STEERING_HINGES]
         self._laser = links[LASER_LINK]
-        for body, group, mask in (
-            (ground, GROUND_GROUP, CAR_GROUP),
-            (self._walls, WALL_GROUP, CAR_GROUP | RAY_GROUP),
-        ):
-            pb.setCollisionFilterGroupMask(body, -1, group, mask, physicsClientId=cid)
         for link in [-1, *self._joints]:
             pb.setCollisionFilterGroupMask(self._car, link, CAR_GROUP, GROUND_GROUP | WALL_GROUP, physicsClientId=cid)
         # joints come with velocity motors: free them all (the front wheels stay free); `_apply`
@@ -147,7 +153,8 @@ class RacecarEnv(gymnasium.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         if self._stepped:
-            self._build_world()
+            pb.removeBody(self._car, physicsClientId=self._client)
+            self._load_car()
         options = options or {}
         track = self.track
         if options.get("fixed_start", self.fixed_start):

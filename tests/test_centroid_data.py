@@ -5,6 +5,7 @@ episodes until the segments hold `needed` transitions."""
 from dataclasses import fields
 
 import numpy as np
+import pytest
 
 from evofeat.config import Condition, FeaturesSection
 from evofeat.features.phase import FeatureLearning
@@ -36,8 +37,8 @@ def test_segments_of_long_episodes_spread_over_the_whole_episode():
     learning = phase()
     offsets, lengths = [], []
     for generation in range(1, 41):
-        first = counting_episodes([1000, 1000])
-        segments, steps = learning.centroid_data(first, None, generation)
+        learning.centroid_batches(np.zeros(7), (None, None), generation)
+        segments, steps = learning.centroid_data([counting_episodes([1000, 1000])], None, generation)
         assert steps == 2000  # every step of the centroid's episodes counts
         assert [len(a) for _, a in segments] == [100, 50]
         for obs, actions in segments:
@@ -55,27 +56,103 @@ def test_short_episodes_go_in_whole_and_more_are_played_until_enough():
     learning = phase()
     asked = []
 
-    def more(round_, remaining):
-        asked.append((round_, remaining))
-        return counting_episodes([30] * -(-remaining // 100))
+    def more(requests):
+        asked.append(requests)
+        return [counting_episodes([30] * (stop - start)) for _, start, stop in requests]
 
-    segments, steps = learning.centroid_data(counting_episodes([30, 30]), more, generation=7)
+    assert [len(b) for b in learning.centroid_batches(np.zeros(7), (None, None), 7)] == [2]
+    segments, steps = learning.centroid_data([counting_episodes([30, 30])], more, generation=7)
     assert [len(a) for _, a in segments] == [30] * 5
     assert all(obs[0, 0] == 0 for obs, _ in segments)
-    assert asked == [(1, 90), (2, 60), (3, 30)]
+    # round r has ceil(left / 100) episodes: 1 for the 90, 60 and 30 transitions left after
+    # round 0; with 30 per episode seen, the three rounds are planned and run in one call
+    assert asked == [[(1, 0, 1), (2, 0, 1), (3, 0, 1)]]
     assert steps == 150
 
 
+@pytest.mark.parametrize("spread", [0.2, 1.0])
+@pytest.mark.parametrize("seed", range(3))
+def test_rounds_planned_ahead_give_the_data_of_rounds_run_one_after_another(seed, spread):
+    """Whatever the plan guessed, the segments and steps are those of running each round once
+    the one before has shown what is left. An episode's length is a function of its seed, as its
+    return is in a run: around a generation's typical length, ±20% (a centroid's episodes) or
+    anywhere from 0 to twice it."""
+    rng = np.random.default_rng(seed)
+    lengths = {}
+
+    def play(batch, generation):
+        typical = 10 + 15 * generation
+        drawn = [lengths.setdefault(int(s), int(typical * rng.uniform(1 - spread, 1 + spread)) + 1) for s in batch.seeds]
+        return counting_episodes(drawn)
+
+    def one_after_another(learning, generation):
+        nonlocal rounds
+        segments, steps, round_, left = [], 0, 0, learning.needed
+        while True:
+            rounds += 1
+            batch = learning.centroid_batch(np.zeros(7), (None, None), generation, round_, 0, learning.round_count(left))
+            segments_r, steps_r, left = _consume(learning, play(batch, generation), generation, round_, left)
+            segments += segments_r
+            steps += steps_r
+            if left <= 0:
+                return segments, steps
+            round_ += 1
+
+    planned = phase(needed=400)
+    calls = rounds = 0
+    generations = range(1, 9)
+    for generation in generations:
+
+        def more(requests, generation=generation):
+            nonlocal calls
+            calls += 1
+            return [play(planned.centroid_batch(np.zeros(7), (None, None), generation, *r), generation) for r in requests]
+
+        first = [play(b, generation) for b in planned.centroid_batches(np.zeros(7), (None, None), generation)]
+        segments, steps = planned.centroid_data(first, more, generation)
+        expected_segments, expected_steps = one_after_another(phase(needed=400), generation)
+        assert steps == expected_steps
+        assert len(segments) == len(expected_segments)
+        for (obs, actions), (obs_e, actions_e) in zip(segments, expected_segments):
+            np.testing.assert_array_equal(obs, obs_e)
+            assert len(actions) == len(actions_e)
+    # run one after another, every round after a generation's first is a call of its own
+    sequential_calls = rounds - len(generations)
+    assert calls < (sequential_calls / 3 if spread < 0.5 else sequential_calls), (calls, sequential_calls)
+
+
+def _consume(learning, results, generation, round_, left):
+    """One round of centroid_data's rule, written out: whole episodes, one segment each at an
+    offset drawn from the round's stream, the last cut to what is left."""
+    from evofeat.seeding import Purpose, stream
+
+    rng = stream(learning.seed, Purpose.FEATURE_SEGMENTS, generation * 1000 + round_)
+    segments = []
+    for obs, actions in results.trajectories:
+        if left <= 0:
+            break
+        n = min(learning.settings.segment_steps, len(actions), left)
+        begin = int(rng.integers(0, len(actions) - n + 1))
+        segments.append((obs[begin : begin + n + 1], actions[begin : begin + n]))
+        left -= n
+    return segments, int(results.steps.sum()), left
+
+
 def test_the_segments_depend_on_the_run_seed_and_generation_only():
-    a = phase().centroid_data(counting_episodes([700, 900]), None, 5)[0]
-    b = phase().centroid_data(counting_episodes([700, 900]), None, 5)[0]
-    c = phase().centroid_data(counting_episodes([700, 900]), None, 6)[0]
+    def segments(generation):
+        learning = phase()
+        learning.centroid_batches(np.zeros(7), (None, None), generation)
+        return learning.centroid_data([counting_episodes([700, 900])], None, generation)[0]
+
+    a, b, c = segments(5), segments(5), segments(6)
     assert [s[0][0, 0] for s in a] == [s[0][0, 0] for s in b]
     assert [s[0][0, 0] for s in a] != [s[0][0, 0] for s in c]
 
 
 def test_a_centroid_batch_plays_whole_episodes():
     learning = phase()
-    batch = learning.centroid_batch(np.zeros(7), (None, None), generation=2, round_=0, remaining=150)
+    batch = learning.centroid_batch(np.zeros(7), (None, None), generation=2, round_=0, start=0, stop=2)
     assert len(batch) == 2 and batch.record
+    tail = learning.centroid_batch(np.zeros(7), (None, None), generation=2, round_=0, start=1, stop=3)
+    np.testing.assert_array_equal(tail.seeds[:1], batch.seeds[1:])  # a seed depends on its place alone
     assert "max_steps" not in {f.name for f in fields(EpisodeBatch)}  # no batch can cut its episodes

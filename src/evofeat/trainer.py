@@ -341,11 +341,12 @@ class Trainer:
             self.best_post_fitness = champion.fitness
             self.store.save_best(champion.to_arrays())
 
-        def more(round_: int, left: int) -> EpisodeResults:
-            return backend.evaluate(self._centroid_batch(t, round_, left))
+        def more(requests: list[tuple[int, int, int]]) -> list[EpisodeResults]:
+            norm = self._norm_arrays()
+            return backend.evaluate_many([self.features.centroid_batch(self.es.center, norm, t, *r) for r in requests])
 
         if self.features.continual and self.config.features.overlap:
-            segments, steps = self.features.centroid_data(results[1], more, t)
+            segments, steps = self.features.centroid_data(results[1:], more, t)
             learning = self.features.learn_in_background(segments, t)
             if self.steps + steps < self.config.run.steps:  # the next generation, with the extractor in use
                 upcoming = self._sample(backend, [])[1]
@@ -391,9 +392,6 @@ class Trainer:
         norm = self._norm_arrays()
         *done, results = backend.evaluate_many([*others, self._sample_episodes(population, self.es.generation + 1, norm)])
         return done, Sampled(population, norm, results)
-
-    def _centroid_batch(self, t: int, round_: int, remaining: int) -> EpisodeBatch:
-        return self.features.centroid_batch(self.es.center, self._norm_arrays(), t, round_, remaining)
 
     def _restart_statistics(self) -> None:
         if self.buffer_statistics:

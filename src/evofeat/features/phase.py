@@ -33,6 +33,7 @@ from evofeat.seeding import Purpose, episode_seeds, stream
 from evofeat.store import FEATURE_COLUMNS, load_npz, save_npz_atomic
 
 Trajectory = tuple[np.ndarray, np.ndarray]
+Request = tuple[int, int, int]  # centroid episodes start..stop of a round: (round, start, stop)
 MSE_BUFFER_SAMPLES = 2048  # feature_mse_buffer is estimated on this many samples of the buffer
 IN_USE, IN_USE_VERSION = "extractor_in_use", "_version"  # checkpoint keys of features.overlap's lagging weights
 
@@ -120,6 +121,10 @@ class FeatureLearning:
         self._frozen_buffer_mse: float | None = None
         # features.overlap: the weights the policy sees, one training phase behind the extractor
         self._in_use: ExtractorWeights | None = None
+        # transitions a centroid episode gave lately, to plan rounds ahead (a whole segment until
+        # some have run: rounds are then planned one at a time); it changes work, never numbers
+        self._per_episode = float(settings.segment_steps)
+        self._ahead: list[Request] = []
 
     @property
     def feature_dim(self) -> int:
@@ -161,13 +166,17 @@ class FeatureLearning:
 
     # -- every generation ------------------------------------------------------------------------
 
-    def centroid_batch(self, center: np.ndarray, norm, generation: int, round_: int, remaining: int) -> EpisodeBatch:
-        """Whole centroid episodes (up to eval.max_steps), enough for `remaining` transitions if
-        each yields a full segment; `centroid_data` tops up when episodes are shorter."""
-        count = max(1, math.ceil(remaining / self.settings.segment_steps))
-        seeds = episode_seeds(self.seed, Purpose.FEATURE_EPISODES, generation * 1000 + round_, count)
+    def round_count(self, remaining: int) -> int:
+        """Episodes in a round of centroid episodes that must still yield `remaining` transitions:
+        enough if each gives a whole segment."""
+        return max(1, math.ceil(remaining / self.settings.segment_steps))
+
+    def centroid_batch(self, center: np.ndarray, norm, generation: int, round_: int, start: int, stop: int) -> EpisodeBatch:
+        """Episodes start..stop of a round of whole centroid episodes (up to eval.max_steps); an
+        episode's seed depends on its round and place in it, not on how many are asked for."""
+        seeds = episode_seeds(self.seed, Purpose.FEATURE_EPISODES, generation * 1000 + round_, stop)[start:]
         return EpisodeBatch(
-            params=np.broadcast_to(center, (count, center.size)),
+            params=np.broadcast_to(center, (len(seeds), center.size)),
             seeds=seeds,
             norm_mean=norm[0],
             norm_inv_std=norm[1],
@@ -175,43 +184,76 @@ class FeatureLearning:
             record=True,
         )
 
+    def plan_rounds(self, round_: int, left: int, have: dict[int, int]) -> list[Request]:
+        """(round, start, stop) of the centroid episodes still to run if, from `round_` on, each
+        gives as many transitions as the last ones did and `left` are wanted; `have` says how many
+        of a round's first episodes have run.
+
+        Short episodes would otherwise need round after round, each a backend call with a few
+        episodes and every worker but one idle (5 rounds a generation early in a walker's run).
+        Planned ahead, the rounds run together, mostly in the generation's own call. An episode
+        planned but not needed is left out of the data and the step counts, so the numbers are
+        those of rounds run one after another; one planned too few costs a further call."""
+        requests = []
+        while left > 0:
+            count = self.round_count(left)
+            if have.get(round_, 0) < count:
+                requests.append((round_, have.get(round_, 0), count))
+            left -= count * self._per_episode
+            round_ += 1
+        return requests
+
     def centroid_data(
-        self, first: EpisodeResults, more: Callable[[int, int], EpisodeResults], generation: int
+        self, first: list[EpisodeResults], more: Callable[[list[Request]], list[EpisodeResults]], generation: int
     ) -> tuple[list[Trajectory], int]:
         """This generation's segments of the centroid's behaviour and the environment steps they cost.
 
         One segment of `segment_steps` transitions per whole episode, at an offset drawn uniformly
         over the episode from the run's stream (the authors' `rollout_experience`); an episode
         shorter than a segment goes in whole, and the last segment is cut to what is still needed.
-        `first` holds the first round's episodes, `more(round, remaining)` runs the next round of
-        `centroid_batch` episodes until the segments hold `needed` transitions."""
+        Round r has `round_count` episodes for what rounds 0..r-1 left to fill. `first` holds the
+        results of the requests `centroid_batches` planned; `more(requests)` runs further ones."""
+        got = dict(zip([r for r, _, _ in self._ahead], first))
         segments: list[Trajectory] = []
-        steps, round_, results, left = 0, 0, first, self.needed
+        steps, round_, left, gave = 0, 0, self.needed, []
         while True:
+            count = self.round_count(left)
+            have = got.get(round_)
+            if have is None or len(have.steps) < count:
+                if gave:
+                    self._per_episode = float(np.mean(gave))
+                known = {r: len(results.steps) for r, results in got.items()}
+                requests = self.plan_rounds(round_, left, known)
+                for (r, start, _), results in zip(requests, more(requests)):
+                    got[r] = results if start == 0 else EpisodeResults.concatenate([got[r], results])
+                have = got[round_]
             rng = stream(self.seed, Purpose.FEATURE_SEGMENTS, generation * 1000 + round_)
-            steps += int(results.steps.sum())
-            for obs, actions in results.trajectories:
+            steps += int(have.steps[:count].sum())
+            for obs, actions in have.trajectories[:count]:
+                gave.append(min(self.settings.segment_steps, len(actions)))
                 if left <= 0:
-                    break
+                    continue
                 n = min(self.settings.segment_steps, len(actions), left)
                 begin = int(rng.integers(0, len(actions) - n + 1))
                 segments.append((obs[begin : begin + n + 1], actions[begin : begin + n]))
                 left -= n
             if left <= 0:
+                self._per_episode = float(np.mean(gave))
                 return segments, steps
             round_ += 1
-            results = more(round_, left)
 
     def centroid_batches(self, center: np.ndarray, norm, generation: int) -> list[EpisodeBatch]:
-        """This generation's first centroid episodes, to run with its post-evaluation."""
-        return [self.centroid_batch(center, norm, generation, 0, self.needed)]
+        """This generation's centroid episodes to run with its post-evaluation: round 0 and the
+        rounds that episodes as long as the last generation's would need (`plan_rounds`)."""
+        self._ahead = self.plan_rounds(0, self.needed, {})
+        return [self.centroid_batch(center, norm, generation, *request) for request in self._ahead]
 
     def after_generation(
-        self, first: list[EpisodeResults], more: Callable[[int, int], EpisodeResults], generation: int
+        self, first: list[EpisodeResults], more: Callable[[list[Request]], list[EpisodeResults]], generation: int
     ) -> tuple[dict[str, float], int]:
         """The generation's feature metrics (learning first, in * conditions) and the environment
-        steps its centroid episodes cost; `more` as in centroid_data."""
-        segments, steps = self.centroid_data(first[0], more, generation)
+        steps its centroid episodes cost; `first` and `more` as in centroid_data."""
+        segments, steps = self.centroid_data(first, more, generation)
         return self.learn(segments, generation), steps
 
     def learn_in_background(self, segments: list[Trajectory], generation: int) -> Background:

@@ -100,7 +100,7 @@ def test_tensorboard_scalars_match_metrics_once_each_after_a_stop_and_resume(tmp
         original(self, state)
 
     monkeypatch.setattr(RunStore, "save_checkpoint", stop_at_third)
-    settings = {**TINY, "log.tensorboard": True, "run.steps": 2000}
+    settings = {**TINY, "log.tensorboard": True, "run.steps": 2000, "run.checkpoint_s": 0}  # every generation
     with pytest.raises(KeyboardInterrupt):
         evofeat.train(out=tmp_path, overrides=settings, backend="serial", progress=False)
     monkeypatch.setattr(RunStore, "save_checkpoint", original)

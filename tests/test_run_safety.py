@@ -243,3 +243,26 @@ def test_a_run_started_under_nohup_keeps_ignoring_sighup(tmp_path):
     _, err = process.communicate(timeout=120)
     assert process.returncode == 143, err
     assert f"continue with `evofeat resume {run}`" in err.splitlines()[-1], err  # not wrapped at 40 columns
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_generations_checkpointed_at_most_every_checkpoint_s_lose_nothing_to_a_stop(tmp_path, sig):
+    """With run.checkpoint_s = 1 hour only the first generation is written while the run goes
+    on. A stop writes the last whole generation kept in memory; a killed process loses the rest,
+    and resume drops the rows past the checkpoint and computes them again, the same."""
+    args = ["--steps", 4000, *TINY, "--set", "run.checkpoint_s=3600"]
+    assert evofeat("train", "--out", tmp_path / "a", *args).returncode == 0
+    process = start("train", "--out", tmp_path / "b", *args)
+    run = tmp_path / "b" / "walker2d-EtE-s1"
+    wait_for(lambda: RunStore(run).metrics_path.exists() and len(RunStore(run).read_metrics()) >= 4)
+    process.send_signal(sig)
+    process.communicate(timeout=120)
+    rows = len(RunStore(run).read_metrics())
+    checkpointed = int(RunStore(run).load_checkpoint()["es"]["generation"])
+    if sig == signal.SIGINT:  # the generation a stop cuts short, its row perhaps written, is redone
+        assert rows - 1 <= checkpointed <= rows and rows >= 4, (checkpointed, rows)
+    else:
+        assert checkpointed == 1, (checkpointed, rows)
+    resumed = evofeat("resume", run)
+    assert resumed.returncode == 0, resumed.stderr
+    np.testing.assert_equal(comparable(run), comparable(tmp_path / "a" / "walker2d-EtE-s1"))

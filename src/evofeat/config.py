@@ -87,6 +87,9 @@ class RunSection(_Section):
     out: str = "runs"
     trace: bool = Field(False, description="write each generation's episode seeds and returns to RUN/trace/")
     pretrain_checkpoint_s: float = Field(60.0, ge=0, description="checkpoint a pre-training at most this often")
+    checkpoint_s: float = Field(
+        30.0, ge=0, description="checkpoint generations at most this often (the first and last always, and on a stop)"
+    )
 
     @field_validator("env")
     @classmethod

@@ -9,6 +9,7 @@ generation), so a resumed run recomputes exactly what an uninterrupted run would
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -120,7 +121,7 @@ def run_settings(config: Config) -> dict[str, Any]:
     budget, whether it writes traces and how often it checkpoints a pre-training. A checkpoint
     records them; a resume under others is refused."""
     return config.model_dump(
-        exclude={"parallel": True, "log": True, "run": {"out", "steps", "trace", "pretrain_checkpoint_s"}}
+        exclude={"parallel": True, "log": True, "run": {"out", "steps", "trace", "pretrain_checkpoint_s", "checkpoint_s"}}
     )
 
 
@@ -159,6 +160,10 @@ class Trainer:
         self._backend = backend
         self._cache = cache
         self._log: TensorBoardLog | None = None  # open while run() runs, with log.tensorboard
+        # while run() runs, a generation's checkpoint waits up to run.checkpoint_s in memory
+        self._deferring = False
+        self._unsaved: dict[str, dict[str, np.ndarray]] | None = None
+        self._saved_at = -math.inf
         if store.has_checkpoint():
             self._load(store.load_checkpoint())
         else:  # rows a crash left before the first checkpoint would be written again
@@ -229,6 +234,7 @@ class Trainer:
         )
         if self.config.log.tensorboard:
             self._log = TensorBoardLog(self.store.path, self.steps)
+        self._deferring, self._saved_at = True, -math.inf
         try:
             if not self.features_ready:
                 self.pretrain(backend, on_phase or (lambda *args: None))
@@ -238,11 +244,17 @@ class Trainer:
                 if on_generation is not None:
                     on_generation(row)
         finally:
-            if self._log is not None:
-                self._log.close()
-                self._log = None
-            if self._backend is None:
-                backend.close()
+            self._deferring = False
+            try:
+                if self._unsaved is not None:  # a stop or an error: the last whole generation
+                    self.store.save_checkpoint(self._unsaved)
+                    self._unsaved = None
+            finally:
+                if self._log is not None:
+                    self._log.close()
+                    self._log = None
+                if self._backend is None:
+                    backend.close()
 
     def pretrain(self, backend: Backend, on_phase: PhaseCallback) -> None:
         """Random-action dataset and pre-training of the extractor, or their result from the cache;
@@ -376,8 +388,23 @@ class Trainer:
         self.store.append_metrics(row)
         if self._log is not None:  # before the checkpoint: a stop between them repeats the generation
             self._log.write(row)
-        self.store.save_checkpoint(self.state_dict())
+        self._checkpoint_generation()
         return row, upcoming
+
+    def _checkpoint_generation(self) -> None:
+        """While run() runs, at most every run.checkpoint_s: the state is otherwise kept in memory,
+        and written when run() ends for any reason (the budget, a stop, an error). Writing it every
+        generation (savez and fsync of the buffer, on the 2 cores the workers use) slowed an StS
+        run's short early generations by 6-9%. Only a killed process loses generations, at most
+        run.checkpoint_s of them, and a resume computes them again, the same (rows past the
+        checkpoint are dropped first). Called on its own, a generation is checkpointed at once."""
+        state = self.state_dict()
+        now = time.perf_counter()
+        if not self._deferring or now - self._saved_at >= self.config.run.checkpoint_s:
+            self.store.save_checkpoint(state)
+            self._unsaved, self._saved_at = None, now
+        else:  # copies: torch's weights and Adam's moments are shared with the arrays, and change
+            self._unsaved = {part: {k: np.array(v, copy=True) for k, v in arrays.items()} for part, arrays in state.items()}
 
     def post_seeds(self) -> np.ndarray:
         """The post-evaluation seeds: the same every generation, so the best-so-far curve compares

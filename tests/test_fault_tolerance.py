@@ -137,3 +137,54 @@ def test_a_node_lost_mid_generation_changes_nothing(tmp_path, tiny_config, clust
     assert backend.pool.lost == 1
     np.testing.assert_equal(metrics_without_time(disturbed), reference)
     cluster.add_node(num_cpus=1)
+
+
+def test_pool_workers_get_an_extractors_weights_once_per_version_and_again_after_a_restart():
+    """The process pool strips a chunk's extractor arrays when its worker's previous chunk had the
+    same version; the numbers are those of the serial evaluator, also when a worker is killed and
+    its chunks run on a new one, which must then be sent the arrays again."""
+    from evofeat.config import FeaturesSection
+    from evofeat.features import EXTRACTORS, ExtractorSettings
+    from evofeat.nets.mlp_policy import MLPPolicy
+    from evofeat.rollout.lockstep import EpisodeBatch, EvaluatorSpec, LockstepEvaluator
+
+    spec = EvaluatorSpec("evofeat/Walker2DBullet-v0", hidden=8, max_steps=40, action_noise=0.01)
+    serial = LockstepEvaluator(spec)
+    extractor = EXTRACTORS["StS"](serial.obs_dim, serial.act_dim, ExtractorSettings.of(FeaturesSection(hidden=8)), seed=3)
+    extractor.set_standardization(np.random.default_rng(0).normal(0.0, 1.0, (50, serial.obs_dim)))
+    exported = extractor.export()
+
+    def batch(version, first_seed, episodes):
+        policy = MLPPolicy(extractor.feature_dim, serial.act_dim, spec.hidden)
+        rng = np.random.default_rng(first_seed)
+        params = np.stack([policy.initial_params(rng) for _ in range(episodes)])
+        weights = type(exported)(exported.kind, exported.arrays, version)
+        return EpisodeBatch(params, np.arange(first_seed, first_seed + episodes), extractor=weights)
+
+    backend = ProcessBackend(spec, 2)
+    pool, sent = backend.pool, []  # (worker pid, version, arrays sent) of every chunk handed out
+    strip = pool._without_held_weights
+
+    def spy(slot, chunk):
+        out = strip(slot, chunk)
+        sent.append((pool.pid(slot), chunk.extractor.version, bool(out.extractor.arrays)))
+        return out
+
+    pool._without_held_weights = spy
+    try:
+        # the killed call lasts long enough for the replacement to come up and take chunks
+        for version, first_seed, kill in [(1, 100, False), (1, 200, True), (2, 300, False)]:
+            if kill:
+                kill_on_submission(pool, lambda slot: os.kill(pool.pid(slot), signal.SIGKILL), n=3)
+            b = batch(version, first_seed, 400 if kill else 24)
+            got, expected = backend.evaluate(b), serial.run(b)
+            np.testing.assert_array_equal(got.returns, expected.returns)
+            np.testing.assert_array_equal(got.steps, expected.steps)
+    finally:
+        backend.close()
+    seen = set()
+    for pid, version, with_arrays in sent:  # arrays with a process's first chunk of a version only
+        assert with_arrays == ((pid, version) not in seen), sent
+        seen.add((pid, version))
+    assert len({pid for pid, _, _ in sent}) == 3 and sum(a for _, _, a in sent) < len(sent) / 4
+    assert pool.lost == 1

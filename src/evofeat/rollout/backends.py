@@ -16,12 +16,14 @@ import traceback
 import typing
 from collections.abc import Hashable, Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from multiprocessing.connection import Connection
 from multiprocessing.reduction import ForkingPickler
 from typing import Any
 
 from evofeat.config import ParallelSection
 from evofeat.errors import EvofeatError
+from evofeat.nets.feature_kernels import ExtractorWeights
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec, LockstepEvaluator
 from evofeat.rollout.pool import SINGLE_THREAD_ENV, Backend, PoolBackend, WorkerLost, WorkerPool
 from evofeat.spawning import start_without_main
@@ -102,6 +104,7 @@ class ProcessPool(WorkerPool):
         self._conns: dict[int, Connection] = {}
         self._sockets: dict[int, socket.socket] = {}  # the pipes' driver ends, for writes that never block
         self._unsent: dict[int, bytes] = {}
+        self._extractor_held: dict[int, tuple[str, int] | None] = {}  # what each worker's last chunk ran
         self._numbers = itertools.count()
         super().__init__(size)
 
@@ -119,13 +122,27 @@ class ProcessPool(WorkerPool):
         self._processes[slot], self._conns[slot] = process, parent
         self._sockets[slot] = socket.socket(fileno=os.dup(parent.fileno()))
         self._unsent[slot] = b""
+        self._extractor_held[slot] = None
         return slot, next(self._numbers)
 
     def _submit(self, slot: int, chunk: EpisodeBatch) -> tuple[int, int]:
-        data = ForkingPickler.dumps(chunk)  # framed as Connection.send frames it, for the worker's recv
+        # framed as Connection.send frames it, for the worker's recv
+        data = ForkingPickler.dumps(self._without_held_weights(slot, chunk))
         self._unsent[slot] += struct.pack("!i", len(data)) + bytes(data)
         self._write(slot)
         return slot, next(self._numbers)
+
+    def _without_held_weights(self, slot: int, chunk: EpisodeBatch) -> EpisodeBatch:
+        """`chunk` without its extractor's arrays when the worker's previous chunk had the same
+        extractor version: a worker runs its chunks in order and keeps the kernel of the last one
+        (LockstepEvaluator.kernel), so the arrays (~120 KB for StS) need not be pickled and sent
+        with each of a generation's 20-30 chunks."""
+        weights = chunk.extractor
+        key = None if weights is None else (weights.kind, weights.version)
+        held, self._extractor_held[slot] = self._extractor_held[slot], key
+        if weights is None or key != held:
+            return chunk
+        return replace(chunk, extractor=ExtractorWeights(weights.kind, {}, weights.version))
 
     def _write(self, slot: int) -> None:
         """As much of the slot's unsent bytes as its pipe takes now."""

@@ -171,6 +171,8 @@ class LockstepEvaluator:
         """The feature kernel for `weights`, rebuilt only when the extractor's version changes."""
         key = None if weights is None else (weights.kind, weights.version)
         if key != self._kernel_key:
+            if weights is not None and not weights.arrays:  # the pool sends arrays to a worker once
+                raise RuntimeError(f"extractor version {weights.version} came without its weights")
             self._kernel = make_kernel(weights, self.obs_dim)
             self._kernel_key = key
         return self._kernel

@@ -7,6 +7,7 @@ and the scheduling (issue 16). These tests run episodes after others and compare
 with the same episodes on new environments.
 """
 
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -54,6 +55,44 @@ def test_a_walker_episode_after_a_fall_is_the_episode_of_a_new_walker():
     ],
 )
 def test_episodes_do_not_depend_on_the_evaluator_history(env_id, episodes, max_steps, history):
+    assert_history_free(env_id, episodes, max_steps, history)
+
+
+@pytest.mark.parametrize("env_id", ["evofeat/Walker2DBullet-v0", "evofeat/HalfCheetahBullet-v0", "evofeat/Racecar-v0"])
+def test_episodes_across_the_worlds_rebuilt_every_few_reloads_are_the_same(env_id, monkeypatch):
+    """The pybullet environments empty their world every RELOADS_PER_WORLD resets (to give back
+    what pybullet keeps of removed bodies); at 2, nearly every episode follows a rebuild or a
+    reload, in turn."""
+    from evofeat.envs import lean_walkers, racecar
+
+    for module in (lean_walkers, racecar):
+        monkeypatch.setattr(module, "RELOADS_PER_WORLD", 2)
+    assert_history_free(env_id, 6, 120, 2)
+
+
+def test_a_long_lived_walker_gives_back_what_pybullet_keeps_of_removed_robots(monkeypatch):
+    """pybullet keeps ~14 KB of each removed robot until the world is emptied: 2,000 resets would
+    keep ~28 MB without the rebuilds (every 100 resets here)."""
+    from evofeat.envs import lean_walkers
+
+    monkeypatch.setattr(lean_walkers, "RELOADS_PER_WORLD", 100)
+    env = make_env("evofeat/Walker2DBullet-v0")
+    action = np.zeros(env.action_space.shape)
+
+    def resets(n):
+        for k in range(n):
+            env.step(action)
+            env.reset(seed=k)
+        return int(Path("/proc/self/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+    before = resets(300)
+    assert resets(2000) - before < 8.0
+    env.close()
+
+
+def assert_history_free(env_id, episodes, max_steps, history):
+    """Episodes run after others, on the same environments and in other rows and chunks, equal
+    the same episodes on new environments, bit for bit."""
     spec = EvaluatorSpec(env_id, hidden=8, max_steps=max_steps, action_noise=0.0)
     batch = EpisodeBatch(np.zeros((episodes, 0)), np.arange(100, 100 + episodes), random_actions=True, record=True)
     alone = LockstepEvaluator(spec).run(batch)

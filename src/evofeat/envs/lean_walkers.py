@@ -28,7 +28,14 @@ import numpy as np
 import pybullet_data
 
 from evofeat.envs.quiet import c_output_silenced
-from evofeat.envs.shared import HALFCHEETAH_MIN_TORSO_Z, JOINT_AT_LIMIT_PENALTY, MAX_PITCH, RENDER_SIZE, WALKER_MIN_TORSO_Z
+from evofeat.envs.shared import (
+    HALFCHEETAH_MIN_TORSO_Z,
+    JOINT_AT_LIMIT_PENALTY,
+    MAX_PITCH,
+    RELOADS_PER_WORLD,
+    RENDER_SIZE,
+    WALKER_MIN_TORSO_Z,
+)
 
 with c_output_silenced():  # pybullet prints its build time when imported
     import pybullet as pb
@@ -189,7 +196,8 @@ class LeanWalkerBase(gymnasium.Env):
     the robot, and with it every manifold and pair it was in, and loads it again: the static floor
     keeps nothing of the episode, and an episode depends on its seed and actions alone
     (tests/test_episode_history.py). Rebuilding the whole world, floor included, gives the same
-    episodes, but emptying pybullet's world alone costs about as much as loading the robot.
+    episodes, but emptying pybullet's world alone costs about as much as loading the robot; it is
+    done every RELOADS_PER_WORLD resets, to give back what pybullet keeps of removed bodies.
     `evofeat_fresh_reset` tells the evaluator that reset guarantees this.
 
     Subclasses set MODEL and define `_outcome` (reward, termination and info of a step). After a
@@ -234,6 +242,7 @@ class LeanWalkerBase(gymnasium.Env):
         self._floor = load_floor(self._client)
         self._robot = load_robot(self._client, self.MODEL)
         self._stepped = False
+        self._reloads = 0  # of the robot in this world
 
     def render(self) -> np.ndarray | None:
         """A side view following the robot, drawn by pybullet's TinyRenderer (no display needed)."""
@@ -259,10 +268,14 @@ class LeanWalkerBase(gymnasium.Env):
         """Load the robot again if it has been stepped (a new robot is in the state the reference
         restores), then set the joint positions drawn with the reference's np_random calls."""
         super().reset(seed=seed)
-        if self._stepped:
+        if self._stepped and self._reloads >= RELOADS_PER_WORLD:
+            empty_world(self._client)
+            self._load_world()
+        elif self._stepped:
             pb.removeBody(self._robot, physicsClientId=self._client)
             self._robot = load_robot(self._client, self.MODEL)
             self._stepped = False
+            self._reloads += 1
         joints = self._index.joints
         positions = [
             [self.np_random.uniform(low=-INITIAL_JOINT_RANGE, high=INITIAL_JOINT_RANGE)] for _ in joints

@@ -11,7 +11,7 @@ A reset after any step removes the car and loads it again: moving it back would 
 contact manifolds and broadphase pairs of the episode before, and with them make an episode depend
 on what its environment ran before (see lean_walkers.LeanWalkerBase). Ground and walls are static
 and keep nothing of an episode, so they are built once (the walls' triangle mesh is most of the
-cost of building the world).
+cost of building the world), and again every RELOADS_PER_WORLD resets (envs.shared).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 from gymnasium import spaces
 
 from evofeat.envs.quiet import c_output_silenced
-from evofeat.envs.shared import RENDER_SIZE
+from evofeat.envs.shared import RELOADS_PER_WORLD, RENDER_SIZE
 from evofeat.envs.track import DEFAULT_TRACK_SEED, SectionProgress, make_track
 
 with c_output_silenced():  # pybullet prints its build time when imported
@@ -124,6 +124,7 @@ class RacecarEnv(gymnasium.Env):
         ):
             pb.setCollisionFilterGroupMask(body, -1, group, mask, physicsClientId=cid)
         self._load_car()
+        self._reloads = 0  # of the car in this world
 
     def _load_car(self) -> None:
         cid = self._client
@@ -152,9 +153,12 @@ class RacecarEnv(gymnasium.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        if self._stepped:
+        if self._stepped and self._reloads >= RELOADS_PER_WORLD:
+            self._build_world()
+        elif self._stepped:
             pb.removeBody(self._car, physicsClientId=self._client)
             self._load_car()
+            self._reloads += 1
         options = options or {}
         track = self.track
         if options.get("fixed_start", self.fixed_start):

@@ -7,6 +7,8 @@
     more than a random one's falls), W processes in parallel; training / replay is what evofeat
     costs on top of the physics;
 (c) with W = 1 and 2: the scaling efficiency, throughput(2) / (2 x throughput(1)).
+`busy` is the workers' CPU time over W x the generations' wall time: what a generation's barrier
+(its last episodes, then the driver's work) and the driver's own CPU time leave of the cores.
 All run in this invocation on the same cores, so their ratios are meaningful on a noisy machine.
 
     python benchmarks/throughput.py --env walker2d --steps 200000 --workers 1,2 --backend ray --conditions EtE,StS
@@ -145,10 +147,13 @@ def training_throughput(env: str, condition: str, steps: int, workers: int, back
             start = time.perf_counter()
             if not trainer.features_ready:
                 trainer.pretrain(recording, lambda *args: None)
+            pids = worker_pids(pool) if os.path.isdir("/proc") else []
+            cpu_before = [cpu_seconds(pid) for pid in pids]
             pretrained = time.perf_counter()
             steps_before = trainer.steps
             trainer.run()
             done = time.perf_counter()
+            cpu = sum(cpu_seconds(pid) - before for pid, before in zip(pids, cpu_before))
             episodes = recording.episodes()
         finally:
             pool.close()
@@ -167,7 +172,24 @@ def training_throughput(env: str, condition: str, steps: int, workers: int, back
         "pretrain_s": pretrained - start,
         "generation_s": generation_time,
         "feature_train_s": feature_time,
+        # workers' CPU time over workers x wall time of the generations: what the barrier and the
+        # driver leave of the cores (NaN on Ray, whose workers are not this machine's processes)
+        "busy": cpu / (len(pids) * (done - pretrained)) if pids else float("nan"),
     }
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far (Linux /proc)."""
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def worker_pids(pool) -> list[int]:
+    """The process pool's worker pids; this process for the serial backend; none for Ray's."""
+    inner = getattr(pool, "pool", None)
+    if inner is None:
+        return [os.getpid()]
+    return [inner.pid(slot) for slot in range(inner.size)] if hasattr(inner, "pid") else []
 
 
 def scaling_efficiency(one: float, two: float) -> float:
@@ -200,7 +222,7 @@ def main() -> None:
     print("    every step it ran (also a last prefetched generation the budget did not need) over the replay's")
     print(
         f"  {'condition':<10} {'workers':>7} {'steps/s':>9} {'/random':>7} {'replay':>9} {'/replay':>7} {'gens':>5} "
-        f"{'s/gen':>7} {'feat s/gen':>10} {'pretrain s':>10}"
+        f"{'s/gen':>7} {'feat s/gen':>10} {'pretrain s':>10} {'busy':>5}"
     )
     trained: dict[tuple[str, int], float] = {}
     for condition in conditions:
@@ -213,7 +235,7 @@ def main() -> None:
                 print(
                     f"  {condition:<10} {w:7d} {r['steps_per_s']:9,.0f} {r['steps_per_s'] / raw[w][0]:7.3f} "
                     f"{r['replay_steps_per_s']:9,.0f} {ratios[-1]:7.3f} {r['generations']:5d} "
-                    f"{r['generation_s']:7.3f} {r['feature_train_s']:10.3f} {r['pretrain_s']:10.1f}"
+                    f"{r['generation_s']:7.3f} {r['feature_train_s']:10.3f} {r['pretrain_s']:10.1f} {r['busy']:5.2f}"
                     + (f"  ({r['unused_steps']:,} steps ran unused)" if r["unused_steps"] else "")
                 )
             trained[condition, w] = float(np.median(speeds))

@@ -117,6 +117,8 @@ def test_sigterm_and_sighup_keep_the_checkpoint_and_say_how_to_resume(tmp_path, 
     assert process.returncode == status, err
     assert f"stopped by {signal.Signals(sig).name} after generation" in err
     assert "Traceback" not in err
+    said = int(re.search(r"after generation (\d+)", err).group(1))
+    assert said == RunStore(run).checkpoint_generation() >= 1  # the one resume goes on from
     generations = len(RunStore(run).read_metrics())
     resumed = evofeat("resume", run, "--steps", 900, "--backend", "serial")
     assert resumed.returncode == 0, resumed.stderr

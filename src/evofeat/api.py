@@ -215,12 +215,12 @@ def train_with_progress(
         elif not trainer.features_ready:
             where_to = "during pre-training; go on from its last checkpoint (at most run.pretrain_checkpoint_s old) with"
         else:
-            where_to = f"after generation {trainer.es.generation}; continue with"
+            where_to = f"after generation {store.checkpoint_generation()}; continue with"
         err_console.print(f"{stop_reason(stop)} {where_to} `evofeat resume {store.path}`", highlight=False)
         raise
     except WorkersUnavailable as err:
         err_console.print(
-            f"error: {err}; the checkpoint of generation {trainer.es.generation} stays: continue with "
+            f"error: {err}; the checkpoint of generation {store.checkpoint_generation()} stays: continue with "
             f"`evofeat resume {store.path}` once workers can run (--ray-address local for a Ray on this machine)",
             highlight=False, markup=False,
         )

@@ -172,6 +172,12 @@ class RunStore:
     def load_checkpoint(self) -> dict[str, dict[str, np.ndarray]]:
         return nest(load_npz(self.checkpoint_path))
 
+    def checkpoint_generation(self) -> int:
+        """The generation the checkpoint holds (0 during pre-training), read alone: a stop names
+        it, and it can be behind the trainer's, whose generation under way was abandoned."""
+        with np.load(self.checkpoint_path, allow_pickle=False) as data:
+            return int(data["es/generation"])
+
     def save_best(self, agent: dict[str, np.ndarray]) -> None:
         save_npz_atomic(self.best_path, agent)
 

@@ -213,7 +213,10 @@ class FeatureLearning:
         shorter than a segment goes in whole, and the last segment is cut to what is still needed.
         Round r has `round_count` episodes for what rounds 0..r-1 left to fill. `first` holds the
         results of the requests `centroid_batches` planned; `more(requests)` runs further ones."""
-        got = dict(zip([r for r, _, _ in self._ahead], first))
+        planned, self._ahead = self._ahead, []
+        if len(first) != len(planned):
+            raise ValueError(f"{len(first)} results for the {len(planned)} centroid rounds centroid_batches planned")
+        got = {round_: results for (round_, _, _), results in zip(planned, first)}
         segments: list[Trajectory] = []
         steps, round_, left, gave = 0, 0, self.needed, []
         while True:

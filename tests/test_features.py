@@ -221,6 +221,21 @@ def test_extractor_state_round_trip_continues_identically():
         np.testing.assert_array_equal(v, b.export().arrays[k])
 
 
+@pytest.mark.parametrize("training", ["torch", "numpy"])
+def test_an_extractor_state_is_a_snapshot_that_training_leaves_alone(training):
+    """A trainer keeps a generation's state in memory until run.checkpoint_s has passed: the
+    weights and Adam's moments in it must not move with the training that follows."""
+    buffer = filled_buffer(oscillator_episodes(3, 30, seed=0))
+    ex = extractor("StS", seed=1, training=training)
+    ex.fit(buffer, 1, None, np.random.default_rng(0))
+    state = ex.state_dict()
+    kept = {k: np.array(v, copy=True) for k, v in state.items()}
+    ex.fit(buffer, 1, None, np.random.default_rng(1))
+    assert not np.array_equal(ex.state_dict()["model.encoder.weight_ih_l0"], kept["model.encoder.weight_ih_l0"])
+    for k, v in kept.items():
+        np.testing.assert_array_equal(state[k], v, err_msg=k)
+
+
 def test_rollout_workers_do_not_import_torch():
     import subprocess
     import sys

@@ -182,6 +182,7 @@ class Trainer:
         return self.features_ready and self.es.generation >= 1 and self.steps >= self.config.run.steps
 
     def state_dict(self) -> dict[str, dict[str, np.ndarray]]:
+        """A snapshot: every part's arrays are its own, so it can wait in memory to be written."""
         trainer = {k: np.array(v) for k, v in self.counters.items()}
         trainer["best_post_fitness"] = np.array(self.best_post_fitness)
         state = {
@@ -403,8 +404,8 @@ class Trainer:
         if not self._deferring or now - self._saved_at >= self.config.run.checkpoint_s:
             self.store.save_checkpoint(state)
             self._unsaved, self._saved_at = None, now
-        else:  # copies: torch's weights and Adam's moments are shared with the arrays, and change
-            self._unsaved = {part: {k: np.array(v, copy=True) for k, v in arrays.items()} for part, arrays in state.items()}
+        else:
+            self._unsaved = state
 
     def post_seeds(self) -> np.ndarray:
         """The post-evaluation seeds: the same every generation, so the best-so-far curve compares

@@ -190,12 +190,15 @@ class Extractor:
         return self._exported
 
     def state_dict(self) -> dict[str, np.ndarray]:
-        state = {f"model.{k}": v.detach().cpu().numpy() for k, v in self.model.state_dict().items()}
+        """A snapshot, arrays of its own: `.numpy()` shares memory with the weights and Adam's
+        moments, which training changes in place, and a trainer keeps a generation's state in
+        memory until it is written (run.checkpoint_s)."""
+        state = {f"model.{k}": v.detach().cpu().numpy().copy() for k, v in self.model.state_dict().items()}
         params = list(self.model.parameters())
         for i, p in enumerate(params):
             for name, value in self.optimizer.state.get(p, {}).items():
-                state[f"adam.{i}.{name}"] = value.detach().cpu().numpy()
-        state.update(obs_mean=self.obs_mean, obs_std=self.obs_std, version=np.array(self.version))
+                state[f"adam.{i}.{name}"] = value.detach().cpu().numpy().copy()
+        state.update(obs_mean=self.obs_mean.copy(), obs_std=self.obs_std.copy(), version=np.array(self.version))
         return state
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:

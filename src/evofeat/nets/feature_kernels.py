@@ -17,6 +17,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+# The rows a step is for: indices, or a slice when they lie side by side (views, not copies).
+Rows = np.ndarray | slice
+
+
 def rowwise_matmul(x: np.ndarray, w: np.ndarray) -> np.ndarray:
     """x (K, n) @ w (n, m), each row by its own product so a row's result does not depend on K."""
     return np.matmul(x[:, None, :], w)[:, 0, :]
@@ -66,10 +70,10 @@ class Kernel:
         self.reserve(obs.shape[0])
         self.start_rows(np.arange(obs.shape[0]), obs)
 
-    def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    def features(self, rows: Rows, obs: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
-    def acted(self, rows: np.ndarray, actions: np.ndarray) -> None:
+    def acted(self, rows: Rows, actions: np.ndarray) -> None:
         pass
 
 
@@ -79,7 +83,7 @@ class IdentityKernel(Kernel):
     def __init__(self, obs_dim: int) -> None:
         self.feature_dim = obs_dim
 
-    def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    def features(self, rows: Rows, obs: np.ndarray) -> np.ndarray:
         return obs
 
 
@@ -103,7 +107,7 @@ class AEKernel(_Standardized, Kernel):
     def code(self, obs: np.ndarray) -> np.ndarray:
         return np.tanh(rowwise_matmul(self.standardize(obs), self.enc_w) + self.enc_b)
 
-    def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    def features(self, rows: Rows, obs: np.ndarray) -> np.ndarray:
         return self.code(obs)
 
 
@@ -126,12 +130,12 @@ class AEFMKernel(AEKernel):
     def start_rows(self, rows: np.ndarray, obs: np.ndarray) -> None:
         self._h[rows] = self._c[rows] = self._z[rows] = 0.0
 
-    def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    def features(self, rows: Rows, obs: np.ndarray) -> np.ndarray:
         z = self.code(obs)
         self._z[rows] = z
         return np.concatenate([z, self._h[rows]], axis=1)
 
-    def acted(self, rows: np.ndarray, actions: np.ndarray) -> None:
+    def acted(self, rows: Rows, actions: np.ndarray) -> None:
         x = np.concatenate([self._z[rows], actions], axis=1)
         self._h[rows], self._c[rows] = lstm_step(x, self._h[rows], self._c[rows], self.fm_w, self.fm_b)
 
@@ -176,8 +180,9 @@ class SequenceKernel(_Standardized, Kernel):
             if read < self.window - 1:
                 h, c = lstm_cell(projected + rowwise_matmul(h, self.w_hh), c)
 
-    def features(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        n, states = len(rows), (len(rows) * self.window, self.feature_dim)
+    def features(self, rows: Rows, obs: np.ndarray) -> np.ndarray:
+        n = obs.shape[0]
+        states = (n * self.window, self.feature_dim)
         gates = rowwise_matmul(self._h[rows].reshape(states), self.w_hh).reshape(n, self.window, -1)
         gates += self._project(obs)[:, None, :]
         h, c = lstm_cell(gates.reshape(states[0], -1), self._c[rows].reshape(states))

@@ -321,6 +321,10 @@ class _Rows:
             self.active = np.sort(np.concatenate([self.active, started]))
             self._started = []
         active = self.active
+        # rows in use side by side (always so with one row) are a slice: views instead of copies
+        contiguous = active.size and active[-1] - active[0] == active.size - 1
+        self._rows = slice(int(active[0]), int(active[-1]) + 1) if contiguous else active
+        self._active_list = active.tolist()
         self._layers = None if self.random else self.policy.layers(self.params[active])
         self._norm = self.norm[:, active] if self.key[2] else None
         self._collect = self.collect[active]
@@ -331,16 +335,16 @@ class _Rows:
         """One step of every row in use; rows whose episode ends give its results to its chunk."""
         if self._started or self._changed:
             self._gather()
-        active = self.active
-        x = self.kernel.features(active, self.obs[active])
+        active, rows = self.active, self._rows
+        x = self.kernel.features(rows, self.obs[rows])
         if self.random:
             actions = np.array([self.rngs[i].uniform(self.act_low, self.act_high) for i in active])
         else:
             if self._any_collect:
-                seen, rows = x[self._collect], active[self._collect]
-                self.input_sum[rows] += seen
-                self.input_sumsq[rows] += seen * seen
-                self.input_count[rows] += 1
+                seen, collecting = x[self._collect], active[self._collect]
+                self.input_sum[collecting] += seen
+                self.input_sumsq[collecting] += seen * seen
+                self.input_count[collecting] += 1
             if self._norm is not None:
                 x = normalize(x, self._norm[0], self._norm[1])
             actions = self.policy.forward_layers(self._layers, x)
@@ -349,12 +353,12 @@ class _Rows:
                     actions[row] += self.rngs[i].normal(0.0, self.spec.action_noise, len(self.act_low))
             np.maximum(actions, self.act_low, out=actions)  # np.clip's values, less overhead
             np.minimum(actions, self.act_high, out=actions)
-        self.kernel.acted(active, actions)
+        self.kernel.acted(rows, actions)
         ended = []
         max_steps, on_step, envs, obs, returns, steps = (
             self.spec.max_steps, self.on_step, self.envs, self.obs, self.returns, self.steps
         )
-        for row, i in enumerate(active.tolist()):
+        for row, i in enumerate(self._active_list):
             o, r, terminated, truncated, _ = envs[i].step(actions[row])
             returns[i] += float(r)
             steps[i] += 1

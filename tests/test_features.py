@@ -95,7 +95,7 @@ def test_staggered_windows_equal_each_window_run_alone_bit_for_bit():
     """The sequence kernel advances five windows with one LSTM step; a feature must equal, to the
     last bit, the window o_{t-4..t} (o_0 repeated at the start) run from a zero state on its own
     (input projection plus recurrent product, as the kernel has always computed a window), also
-    for rows stepped in subsets and restarted mid-way."""
+    for rows stepped in subsets (indices) or all together (a slice) and restarted mid-way."""
     from evofeat.nets.feature_kernels import lstm_cell, rowwise_matmul
 
     ex = extractor("StS")
@@ -111,9 +111,10 @@ def test_staggered_windows_equal_each_window_run_alone_bit_for_bit():
     for row in range(3):
         begin(row, rng.normal(size=OBS))
     for t in range(40):
-        rows = np.arange(3) if t % 3 else np.array([0, 2])
+        index = slice(0, 3) if t % 3 else np.array([0, 2])  # the evaluator's two kinds of rows
+        rows = np.arange(3)[index]
         obs = rng.normal(0.3, 2.0, (len(rows), OBS))
-        got = kernel.features(rows, obs)
+        got = kernel.features(index, obs)
         for k, row in enumerate(rows):
             windows[row] = windows[row][-4:] + [obs[k]]
             std = [kernel.standardize(o[None]) for o in windows[row]]
@@ -207,6 +208,24 @@ def test_buffer_state_round_trip():
     for (o1, a1), (o2, a2) in zip(buffer.episodes, other.episodes):
         np.testing.assert_array_equal(o1, o2)
         np.testing.assert_array_equal(a1, a2)
+
+
+def test_buffer_state_is_a_snapshot_and_the_stack_follows_every_change():
+    """The stacked arrays are kept until the buffer changes: a state taken before an add keeps
+    the old data, and what is stacked after an add or a load is the buffer's data then."""
+    episodes = oscillator_episodes(4, 10, seed=0)
+    buffer = filled_buffer(episodes[:3])
+    before = buffer.state_dict()
+    kept = {k: v.copy() for k, v in before.items()}
+    buffer.add(*episodes[3])
+    after = buffer.state_dict()
+    for k, v in kept.items():
+        np.testing.assert_array_equal(before[k], v)
+    np.testing.assert_array_equal(after["obs"], np.concatenate([o for o, _ in episodes]).astype(np.float32))
+    assert not after["obs"].flags.writeable  # shared until the next change: nobody may write it
+    buffer.load_state_dict(before)
+    np.testing.assert_array_equal(buffer.concatenated()[0], kept["obs"])
+    np.testing.assert_array_equal(buffer.all_observations(), kept["obs"])
 
 
 def test_extractor_state_round_trip_continues_identically():

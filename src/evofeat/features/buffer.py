@@ -12,9 +12,14 @@ import numpy as np
 
 
 class EpisodeBuffer:
+    """Episodes change only through `add` and `load_state_dict`, and their arrays never change:
+    the stacked arrays are kept until then. Without *, the buffer never changes after pre-training,
+    and a generation's checkpoint snapshot would otherwise stack all of it again."""
+
     def __init__(self, capacity: int | None = None) -> None:
         self.capacity = capacity
         self.episodes: list[tuple[np.ndarray, np.ndarray]] = []
+        self._stacked: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def transitions(self) -> int:
@@ -27,6 +32,7 @@ class EpisodeBuffer:
         if len(actions) < 1 or len(obs) != len(actions) + 1:
             raise ValueError(f"an episode needs T >= 1 actions and T + 1 observations, got {len(actions)}, {len(obs)}")
         self.episodes.append((obs, actions))
+        self._stacked = None
         if self.capacity is not None:
             total = self.transitions
             while total > self.capacity and len(self.episodes) > 1:
@@ -37,12 +43,17 @@ class EpisodeBuffer:
         self.capacity = self.transitions
 
     def concatenated(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """All observations and actions stacked, and each episode's first observation row."""
-        obs = np.concatenate([o for o, _ in self.episodes])
-        actions = np.concatenate([a for _, a in self.episodes])
-        lengths = np.array([len(a) for _, a in self.episodes])
-        obs_starts = np.concatenate([[0], np.cumsum(lengths + 1)[:-1]])
-        return obs, actions, obs_starts
+        """All observations and actions stacked, and each episode's first observation row (shared
+        until the buffer changes: read them, never write)."""
+        if self._stacked is None:
+            obs = np.concatenate([o for o, _ in self.episodes])
+            actions = np.concatenate([a for _, a in self.episodes])
+            lengths = np.array([len(a) for _, a in self.episodes])
+            obs_starts = np.concatenate([[0], np.cumsum(lengths + 1)[:-1]])
+            for array in (obs, actions, obs_starts):
+                array.flags.writeable = False
+            self._stacked = obs, actions, obs_starts
+        return self._stacked
 
     def step_index(self) -> tuple[np.ndarray, np.ndarray]:
         """(row of o_t in the stacked observations, t) for every transition of every episode."""
@@ -81,7 +92,7 @@ class EpisodeBuffer:
         return obs[o_idx], actions[a_idx], obs[o_idx + 1], mask
 
     def all_observations(self) -> np.ndarray:
-        return np.concatenate([o for o, _ in self.episodes])
+        return self.concatenated()[0]
 
     def state_dict(self) -> dict[str, np.ndarray]:
         if not self.episodes:
@@ -98,6 +109,7 @@ class EpisodeBuffer:
         capacity = int(state["capacity"])
         self.capacity = None if capacity < 0 else capacity
         self.episodes = []
+        self._stacked = None
         if "lengths" not in state:
             return
         o_at = a_at = 0

@@ -44,7 +44,7 @@ def recorded_batches(env: str, condition: str, steps: int):
         if not trainer.features_ready:
             trainer.pretrain(recording, lambda *args: None)
         trainer.run()
-        episodes = recording.episodes()
+        episodes, _ = recording.episodes()
         recording.close()
     return spec, recording.batches, episodes
 

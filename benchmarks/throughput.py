@@ -6,6 +6,10 @@
     with the actions it took (same seeds, so the same physics: a standing walker's contacts cost
     more than a random one's falls), W processes in parallel; training / replay is what evofeat
     costs on top of the physics;
+(g) the same replay with the training's barriers: each backend call's episodes replayed together,
+    shares balanced with their lengths known, the next call only when all are done; training / (g)
+    is what evofeat's per-step work costs, (g) / (r) what a synchronous generation on W workers
+    costs even with no evofeat work at all;
 (c) with W = 1 and 2: the scaling efficiency, throughput(2) / (2 x throughput(1)).
 `busy` is the workers' CPU time over W x the generations' wall time: what a generation's barrier
 (its last episodes, then the driver's work) and the driver's own CPU time leave of the cores.
@@ -59,14 +63,14 @@ def raw_throughput(env_id: str, steps: int, workers: int) -> tuple[float, float]
     return per_worker * workers / wall, per_worker * workers / episodes
 
 
-def replay_episodes(env_id: str, episodes: list[tuple[int, np.ndarray]]) -> float:
-    """Seconds to replay `episodes` (seed, actions) in the raw environment: reset with the seed,
-    then step the recorded actions."""
+def replay_episodes(env_id: str, episodes: list[tuple[int, np.ndarray]], env=None) -> float:
+    """Seconds to replay `episodes` (seed, actions) in the raw environment (`env`, or a new one):
+    reset with the seed, then step the recorded actions."""
     os.environ.update({k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
     import evofeat  # noqa: F401
     from evofeat.rollout.lockstep import make_env
 
-    env = make_env(env_id)
+    env = env if env is not None else make_env(env_id)
     start = time.perf_counter()
     for seed, actions in episodes:
         env.reset(seed=seed)
@@ -75,20 +79,76 @@ def replay_episodes(env_id: str, episodes: list[tuple[int, np.ndarray]]) -> floa
     return time.perf_counter() - start
 
 
+def balanced(lengths: list[int], workers: int) -> list[list[int]]:
+    """Indices of `lengths` in `workers` shares of nearly equal sums: longest first, each to the
+    lightest share (the lengths are known here, as no scheduler knows them beforehand)."""
+    shares: list[list[int]] = [[] for _ in range(workers)]
+    loads = [0] * workers
+    for i in sorted(range(len(lengths)), key=lambda i: -lengths[i]):
+        lightest = loads.index(min(loads))
+        shares[lightest].append(i)
+        loads[lightest] += lengths[i]
+    return shares
+
+
 def replay_throughput(env_id: str, episodes: list[tuple[int, np.ndarray]], workers: int) -> float:
     """Steps/s of replaying `episodes` on `workers` processes, shares balanced by steps."""
-    shares: list[list[tuple[int, np.ndarray]]] = [[] for _ in range(workers)]
-    loads = [0] * workers
-    for episode in sorted(episodes, key=lambda e: -len(e[1])):
-        i = loads.index(min(loads))
-        shares[i].append(episode)
-        loads[i] += len(episode[1])
+    shares = balanced([len(a) for _, a in episodes], workers)
     with mp.get_context("spawn").Pool(workers) as pool:
-        pool.starmap(replay_episodes, [(env_id, share[:3]) for share in shares])  # warm-up
+        pool.starmap(replay_episodes, [(env_id, [episodes[i] for i in share[:3]]) for share in shares])  # warm-up
         start = time.perf_counter()
-        pool.starmap(replay_episodes, [(env_id, share) for share in shares])
+        pool.starmap(replay_episodes, [(env_id, [episodes[i] for i in share]) for share in shares])
         wall = time.perf_counter() - start
-    return sum(loads) / wall
+    return sum(len(a) for _, a in episodes) / wall
+
+
+def _replay_server(conn, env_id: str) -> None:
+    """A replay process: receive every episode once, then replay the shares it is sent, each
+    answered with its seconds, until the driver hangs up."""
+    from evofeat.rollout.lockstep import make_env
+
+    episodes = conn.recv()
+    env = make_env(env_id)
+    replay_episodes(env_id, episodes[:3], env)  # warm-up
+    conn.send(0.0)
+    try:
+        while True:
+            conn.send(replay_episodes(env_id, [episodes[i] for i in conn.recv()], env))
+    except EOFError:
+        pass
+
+
+def replay_calls_throughput(env_id: str, episodes: list[tuple[int, np.ndarray]], calls: list[int], workers: int) -> float:
+    """Steps/s of replaying `episodes` call by call (`calls[k]`: the call of episode k), each
+    call's shares balanced by steps and waited for: the training's barriers without its work.
+    Each process holds every episode beforehand and a call sends it indices over a pipe, so a
+    barrier costs little more than the wait for its last share."""
+    by_call: dict[int, list[int]] = {}
+    for k, call in enumerate(calls):
+        by_call.setdefault(call, []).append(k)
+    context = mp.get_context("spawn")
+    pipes, processes = [], []
+    for _ in range(workers):
+        parent, child = context.Pipe()
+        process = context.Process(target=_replay_server, args=(child, env_id), daemon=True)
+        process.start()
+        parent.send(episodes)
+        pipes.append(parent)
+        processes.append(process)
+    for conn in pipes:
+        conn.recv()
+    start = time.perf_counter()
+    for members in by_call.values():
+        shares = balanced([len(episodes[k][1]) for k in members], workers)
+        for conn, share in zip(pipes, shares):
+            conn.send([members[i] for i in share])
+        for conn in pipes:
+            conn.recv()
+    wall = time.perf_counter() - start
+    for conn, process in zip(pipes, processes):
+        conn.close()
+        process.join()
+    return sum(len(a) for _, a in episodes) / wall
 
 
 class Recording:
@@ -96,27 +156,34 @@ class Recording:
 
     def __init__(self, inner) -> None:
         self.inner, self.workers, self.batches = inner, inner.workers, []
+        self.calls: list[int] = []  # per kept batch, the number of the call it came in
+        self._count = 0
 
     def evaluate(self, batch):
         return self.evaluate_many([batch])[0]
 
     def evaluate_many(self, batches):
-        self.batches.extend(b for b in batches if not b.random_actions)
+        kept = [b for b in batches if not b.random_actions]
+        self.batches.extend(kept)
+        self.calls.extend([self._count] * len(kept))
+        self._count += 1
         return self.inner.evaluate_many(batches)
 
     def close(self) -> None:
         self.inner.close()
 
-    def episodes(self) -> list[tuple[int, np.ndarray]]:
+    def episodes(self) -> tuple[list[tuple[int, np.ndarray]], list[int]]:
         """(seed, actions) of every kept episode, by running its batch again with recording on
-        (each episode depends on its parameters, seed and normalisation alone)."""
+        (each episode depends on its parameters, seed and normalisation alone), and the number of
+        the call each came in."""
         from dataclasses import replace
 
-        out = []
-        for batch in self.batches:
+        out, calls = [], []
+        for batch, call in zip(self.batches, self.calls):
             recorded = self.inner.evaluate(replace(batch, record=True)).trajectories
             out += [(int(seed), actions) for seed, (_, actions) in zip(batch.seeds, recorded)]
-        return out
+            calls += [call] * len(batch)
+        return out, calls
 
 
 def training_throughput(env: str, condition: str, steps: int, workers: int, backend: str, rows: int = 1) -> dict[str, float]:
@@ -154,7 +221,7 @@ def training_throughput(env: str, condition: str, steps: int, workers: int, back
             trainer.run()
             done = time.perf_counter()
             cpu = sum(cpu_seconds(pid) - before for pid, before in zip(pids, cpu_before))
-            episodes = recording.episodes()
+            episodes, calls = recording.episodes()
         finally:
             pool.close()
         rows = store.read_metrics()
@@ -168,6 +235,7 @@ def training_throughput(env: str, condition: str, steps: int, workers: int, back
         "ran_steps_per_s": ran / (done - pretrained),
         "unused_steps": ran - (trainer.steps - steps_before),
         "replay_steps_per_s": replay_throughput(config.env_id, episodes, workers),
+        "replay_calls_steps_per_s": replay_calls_throughput(config.env_id, episodes, calls, workers),
         "generations": len(rows),
         "pretrain_s": pretrained - start,
         "generation_s": generation_time,
@@ -219,29 +287,34 @@ def main() -> None:
         print(f"(a) raw random actions, {w} processes: {steps_per_s:,.0f} steps/s (mean episode {length:.1f} steps)")
     print("(b) training, generations only (pre-training timed apart); /random: over (a) with as many processes;")
     print("    replay: (r), its episodes replayed in the raw environment; /replay: the training's steps/s counting")
-    print("    every step it ran (also a last prefetched generation the budget did not need) over the replay's")
+    print("    every step it ran (also a last prefetched generation the budget did not need) over the replay's;")
+    print("    /calls: over (g), the replay with the training's barriers; calls/replay: (g) over (r)")
     print(
-        f"  {'condition':<10} {'workers':>7} {'steps/s':>9} {'/random':>7} {'replay':>9} {'/replay':>7} {'gens':>5} "
-        f"{'s/gen':>7} {'feat s/gen':>10} {'pretrain s':>10} {'busy':>5}"
+        f"  {'condition':<10} {'workers':>7} {'steps/s':>9} {'/random':>7} {'replay':>9} {'/replay':>7} {'/calls':>6} "
+        f"{'calls/replay':>12} {'gens':>5} {'s/gen':>7} {'feat s/gen':>10} {'pretrain s':>10} {'busy':>5}"
     )
     trained: dict[tuple[str, int], float] = {}
     for condition in conditions:
         for w in counts:
-            ratios, speeds = [], []
+            ratios, by_calls, barriers, speeds = [], [], [], []
             for _ in range(args.repeats):  # each training next to its own replay: the machine's speed drifts
                 r = training_throughput(args.env, condition, args.steps, w, args.backend, args.rows)
                 ratios.append(r["ran_steps_per_s"] / r["replay_steps_per_s"])
+                by_calls.append(r["ran_steps_per_s"] / r["replay_calls_steps_per_s"])
+                barriers.append(r["replay_calls_steps_per_s"] / r["replay_steps_per_s"])
                 speeds.append(r["steps_per_s"])
                 print(
                     f"  {condition:<10} {w:7d} {r['steps_per_s']:9,.0f} {r['steps_per_s'] / raw[w][0]:7.3f} "
-                    f"{r['replay_steps_per_s']:9,.0f} {ratios[-1]:7.3f} {r['generations']:5d} "
+                    f"{r['replay_steps_per_s']:9,.0f} {ratios[-1]:7.3f} {by_calls[-1]:6.3f} {barriers[-1]:12.3f} "
+                    f"{r['generations']:5d} "
                     f"{r['generation_s']:7.3f} {r['feature_train_s']:10.3f} {r['pretrain_s']:10.1f} {r['busy']:5.2f}"
                     + (f"  ({r['unused_steps']:,} steps ran unused)" if r["unused_steps"] else "")
                 )
             trained[condition, w] = float(np.median(speeds))
             if args.repeats > 1:
-                print(f"  {condition:<10} {w:7d} /replay median of {args.repeats}: {np.median(ratios):.3f} "
-                      f"(min {min(ratios):.3f}, max {max(ratios):.3f})")
+                for name, values in (("/replay", ratios), ("/calls", by_calls), ("calls/replay", barriers)):
+                    print(f"  {condition:<10} {w:7d} {name} median of {args.repeats}: {np.median(values):.3f} "
+                          f"(min {min(values):.3f}, max {max(values):.3f})")
     if {1, 2} <= set(counts):
         print("(c) scaling efficiency, throughput(2) / (2 x throughput(1)):")
         print(f"  raw environment: {scaling_efficiency(raw[1][0], raw[2][0]):.3f}")

@@ -2,9 +2,10 @@
 and training samples per second for AE, AE-FM, StS and FStS, with torch autograd and Adam (the
 reference, features.training = "torch") and with the numpy updates where evofeat has them
 (features.training = "numpy", StS and FStS), in one run on one thread (torch's and numpy's BLAS), with the FLOP floor of an
-update at this machine's measured matmul speed.
+update at this machine's measured matmul speed. With --device cuda, torch's training on the GPU
+(features.device = "cuda") as well, against the CPU reference of the same run.
 
-    python benchmarks/features.py [--updates 300] [--obs 22 --act 6 --hidden 50]
+    python benchmarks/features.py [--updates 300] [--obs 22 --act 6 --hidden 50] [--device cuda]
 """
 
 from __future__ import annotations
@@ -26,20 +27,25 @@ def random_buffer(obs_dim: int, act_dim: int, episodes: int = 100, length: int =
     return buffer
 
 
-def ms_per_update(kind: str, training: str, buffer, obs_dim: int, act_dim: int, hidden: int, updates: int) -> tuple[float, int]:
+def ms_per_update(
+    kind: str, training: str, buffer, obs_dim: int, act_dim: int, hidden: int, updates: int, device: str = "cpu"
+) -> tuple[float, int]:
     """Best of three timed runs of `updates` updates (after a warm-up), and samples per update."""
     from evofeat.config import FeaturesSection
     from evofeat.features import EXTRACTORS, ExtractorSettings
 
-    settings = ExtractorSettings.of(FeaturesSection(hidden=hidden, training=training))
+    settings = ExtractorSettings.of(FeaturesSection(hidden=hidden, training=training, device=device))
+    synchronize = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
     extractor = EXTRACTORS[kind](obs_dim, act_dim, settings, seed=0)
     extractor.set_standardization(np.random.default_rng(1).normal(size=(1000, obs_dim)))
     rng = np.random.default_rng(2)
     extractor.fit(buffer, epochs=1, max_updates=20, rng=rng)
     best = float("inf")
     for _ in range(3):
+        synchronize()
         start = time.perf_counter()
         extractor.fit(buffer, epochs=10**6, max_updates=updates, rng=rng)
+        synchronize()  # the GPU's queue drained: the updates are done, not only launched
         best = min(best, (time.perf_counter() - start) / updates)
     samples = settings.batch_size if kind != "AE-FM" else max(1, settings.batch_size // settings.sequence_steps) * settings.sequence_steps
     return best * 1e3, samples
@@ -76,7 +82,10 @@ def main() -> None:
     parser.add_argument("--obs", type=int, default=22, help="observation size (walker2d: 22)")
     parser.add_argument("--act", type=int, default=6)
     parser.add_argument("--hidden", type=int, default=50)
+    parser.add_argument("--device", default="cpu", help="cuda: also torch's training on the GPU")
     args = parser.parse_args()
+    if args.device != "cpu" and not torch.cuda.is_available():
+        parser.error(f"--device {args.device}: this machine has no CUDA device")
     from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)  # as a run's driver has them (features.threads = 1)
@@ -87,6 +96,9 @@ def main() -> None:
     for kind in ("AE", "AE-FM", "StS", "FStS"):
         reference, samples = ms_per_update(kind, "torch", buffer, args.obs, args.act, args.hidden, args.updates)
         print(f"  {kind:<9} {'torch':<8} {reference:9.3f} {samples / reference * 1e3:10,.0f}")
+        if args.device != "cpu":
+            gpu, _ = ms_per_update(kind, "torch", buffer, args.obs, args.act, args.hidden, args.updates, args.device)
+            print(f"  {kind:<9} {args.device:<8} {gpu:9.3f} {samples / gpu * 1e3:10,.0f} {reference / gpu:8.2f}")
         if kind in ("StS", "FStS"):
             fast, _ = ms_per_update(kind, "numpy", buffer, args.obs, args.act, args.hidden, args.updates)
             print(f"  {kind:<9} {'numpy':<8} {fast:9.3f} {samples / fast * 1e3:10,.0f} {reference / fast:8.2f}")

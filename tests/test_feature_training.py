@@ -158,26 +158,34 @@ def test_numbers_do_not_depend_on_the_torch_threads_the_process_started_with(tmp
     np.testing.assert_equal(runs[0], runs[1])
 
 
-def test_a_pre_training_stopped_mid_way_resumes_from_its_last_epoch_with_the_same_numbers(tmp_path, tiny_config):
-    config = tiny_config(run__condition="StS*", run__pretrain_checkpoint_s=0, **{**FEATURES, "features__pretrain_epochs": 5})
+@pytest.mark.parametrize("checkpoint_s", [0, 3600])
+@pytest.mark.parametrize("stop_epoch", [1, 3])
+def test_a_pre_training_stopped_mid_way_resumes_from_its_last_epoch_with_the_same_numbers(
+    tmp_path, tiny_config, checkpoint_s, stop_epoch
+):
+    """Written at every epoch (0 s) or kept in memory (1 hour), the last whole epoch is what a stop
+    leaves, and the random dataset is written once collected: a stop in the first epoch keeps it."""
+    config = tiny_config(
+        run__condition="StS*", run__pretrain_checkpoint_s=checkpoint_s, **{**FEATURES, "features__pretrain_epochs": 5}
+    )
     straight, _, _ = run(tmp_path, "straight", config)
 
     stopped = RunStore.create(tmp_path / "stopped", config.resolved())
     phases = []
 
-    def stop_at_epoch_3(name, text, done, total):
+    def stop_at_epoch(name, text, done, total):
         phases.append((name, done))
-        if (name, done) == ("pretraining", 3):
+        if (name, done) == ("pretraining", stop_epoch):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        Trainer(config, stopped).run(None, stop_at_epoch_3)
-    assert ("dataset", 30) in phases and "epoch 3/5" not in str(phases)
-    assert int(load_npz(stopped.checkpoint_path)["pretraining/epoch"]) == 2  # checkpointed after epoch 2
+        Trainer(config, stopped).run(None, stop_at_epoch)
+    assert ("dataset", 30) in phases
+    assert int(load_npz(stopped.checkpoint_path)["pretraining/epoch"]) == stop_epoch - 1  # the last whole epoch
 
     resumed_phases = []
     Trainer(config, RunStore.open(stopped.path)).run(None, lambda name, text, done, total: resumed_phases.append((name, done)))
-    assert resumed_phases == [("pretraining", 3), ("pretraining", 4), ("pretraining", 5)], "no new dataset, no epoch again"
+    assert resumed_phases == [("pretraining", e) for e in range(stop_epoch, 6)], "no new dataset, no epoch again"
     np.testing.assert_equal(compared(stopped), compared(straight))
     a, b = load_npz(straight.checkpoint_path), load_npz(stopped.checkpoint_path)
     assert a.keys() == b.keys()

@@ -268,3 +268,28 @@ def test_generations_checkpointed_at_most_every_checkpoint_s_lose_nothing_to_a_s
     resumed = evofeat("resume", run)
     assert resumed.returncode == 0, resumed.stderr
     np.testing.assert_equal(comparable(run), comparable(tmp_path / "a" / "walker2d-EtE-s1"))
+
+
+def test_a_stop_during_pre_training_keeps_its_dataset_and_last_epoch_and_resume_goes_on_from_there(tmp_path):
+    """Epochs kept in memory (run.pretrain_checkpoint_s = 1 hour) are not lost to a stop: it writes
+    the last whole one, says so, and resume neither collects the dataset again nor repeats an epoch."""
+    args = [
+        *FEATURE_TINY, "--steps", 300, "--set", "features.random_episodes=20", "--set", "features.pretrain_epochs=400",
+        "--set", "run.pretrain_checkpoint_s=3600",
+    ]
+    process = start("train", "--out", tmp_path, *args)
+    run = tmp_path / "walker2d-StS-s1"
+    wait_for(lambda: RunStore(run).has_checkpoint())  # the dataset, written once collected
+    time.sleep(1.0)
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 143, err
+    assert "during pre-training; its random dataset and last whole epoch are checkpointed" in err, err
+    epoch = int(RunStore(run).load_checkpoint()["pretraining"]["epoch"])
+    assert 1 <= epoch < 400, epoch  # epochs that waited in memory, written by the stop
+    resumed = evofeat("resume", run)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"pre-training from epoch {epoch} of 400, on the random-action episodes of the checkpoint" in resumed.stdout
+    assert "random-action episodes 0/" not in resumed.stdout
+    first = re.search(r"pre-training epoch (\d+)/400", resumed.stdout)
+    assert first and int(first.group(1)) == epoch + 1, resumed.stdout  # the first line: no epoch again

@@ -201,11 +201,13 @@ def train_with_progress(
         console.print(f"{c.run.condition}: reusing the random-action dataset and pre-training in {cached.parent}", highlight=False)
     elif not trainer.features_ready:
         f = c.features
-        console.print(
-            f"{c.run.condition}: collecting {f.random_episodes:,} random-action episodes, then pre-training "
-            f"for {f.pretrain_epochs} epochs" + (f" (at most {f.pretrain_max_updates:,} updates)" if f.pretrain_max_updates else ""),
-            highlight=False,
-        )
+        caps = f" (at most {f.pretrain_max_updates:,} updates)" if f.pretrain_max_updates else ""
+        done = trainer.pretrained_epochs
+        if done is None:
+            doing = f"collecting {f.random_episodes:,} random-action episodes, then pre-training for {f.pretrain_epochs} epochs"
+        else:
+            doing = f"pre-training from epoch {done} of {f.pretrain_epochs}, on the random-action episodes of the checkpoint"
+        console.print(f"{c.run.condition}: {doing}{caps}", highlight=False)
     try:
         with TrainingProgress(console, c.run.steps, trainer.steps) as progress:
             trainer.run(progress, progress.phase)
@@ -213,7 +215,7 @@ def train_with_progress(
         if not store.has_checkpoint():
             where_to = "before the first checkpoint; start it again from the beginning with"
         elif not trainer.features_ready:
-            where_to = "during pre-training; go on from its last checkpoint (at most run.pretrain_checkpoint_s old) with"
+            where_to = "during pre-training; its random dataset and last whole epoch are checkpointed: go on with"
         else:
             where_to = f"after generation {store.checkpoint_generation()}; continue with"
         err_console.print(f"{stop_reason(stop)} {where_to} `evofeat resume {store.path}`", highlight=False)

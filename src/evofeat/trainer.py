@@ -11,7 +11,8 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -160,7 +161,7 @@ class Trainer:
         self._backend = backend
         self._cache = cache
         self._log: TensorBoardLog | None = None  # open while run() runs, with log.tensorboard
-        # while run() runs, a generation's checkpoint waits up to run.checkpoint_s in memory
+        # while run() or pretrain() runs, a checkpoint that is not due yet waits in memory
         self._deferring = False
         self._unsaved: dict[str, dict[str, np.ndarray]] | None = None
         self._saved_at = -math.inf
@@ -174,6 +175,12 @@ class Trainer:
     @property
     def steps(self) -> int:
         return int(self.counters["steps_es"] + self.counters["steps_post"] + self.counters["steps_features"])
+
+    @property
+    def pretrained_epochs(self) -> int | None:
+        """Epochs done of a pre-training checkpointed before its end (its random dataset is in
+        the checkpoint too); None when there is none to go on with."""
+        return None if self._pretraining is None else self._pretraining[0]
 
     @property
     def finished(self) -> bool:
@@ -235,33 +242,50 @@ class Trainer:
         )
         if self.config.log.tensorboard:
             self._log = TensorBoardLog(self.store.path, self.steps)
+        try:
+            with self._deferred_checkpoints():
+                if not self.features_ready:
+                    self.pretrain(backend, on_phase or (lambda *args: None))
+                sampled = None
+                while not self.finished:
+                    row, sampled = self.run_generation(backend, sampled)
+                    if on_generation is not None:
+                        on_generation(row)
+        finally:
+            if self._log is not None:
+                self._log.close()
+                self._log = None
+            if self._backend is None:
+                backend.close()
+
+    @contextmanager
+    def _deferred_checkpoints(self) -> Iterator[None]:
+        """While open, a checkpoint that is not due yet (`_checkpoint`) waits in memory, and the
+        last one is written when it closes, for whatever reason: the budget, a stop, an error. The
+        first is written at once. Writing every generation (savez and fsync of the buffer, on the
+        cores the workers use) slowed an StS run's short early generations by 6-9%; only a killed
+        process loses what waited, and a resume computes it again, the same."""
+        if self._deferring:  # pretrain() inside run(): run() writes
+            yield
+            return
         self._deferring, self._saved_at = True, -math.inf
         try:
-            if not self.features_ready:
-                self.pretrain(backend, on_phase or (lambda *args: None))
-            sampled = None
-            while not self.finished:
-                row, sampled = self.run_generation(backend, sampled)
-                if on_generation is not None:
-                    on_generation(row)
+            yield
         finally:
             self._deferring = False
-            try:
-                if self._unsaved is not None:  # a stop or an error: the last whole generation
-                    self.store.save_checkpoint(self._unsaved)
-                    self._unsaved = None
-            finally:
-                if self._log is not None:
-                    self._log.close()
-                    self._log = None
-                if self._backend is None:
-                    backend.close()
+            if self._unsaved is not None:
+                self._save(self._unsaved)
 
     def pretrain(self, backend: Backend, on_phase: PhaseCallback) -> None:
         """Random-action dataset and pre-training of the extractor, or their result from the cache;
         checkpointed as generation 0. A long pre-training is also checkpointed at the end of an
         epoch every run.pretrain_checkpoint_s, and resumes from there with the same numbers."""
+        with self._deferred_checkpoints():
+            self._pretrain(backend, on_phase)
+
+    def _pretrain(self, backend: Backend, on_phase: PhaseCallback) -> None:
         mark = time.perf_counter()
+        every_s = self.config.run.pretrain_checkpoint_s
         key = pretraining_key(self.config)
         if self._pretraining is None:
             cached = self._cache.load(*key) if self._cache is not None else None
@@ -274,13 +298,16 @@ class Trainer:
             self.counters["steps_features"] += int(data.steps.sum())
             self.features.fill(data.trajectories)
             self._pretraining = (0, 0)
+            now = time.perf_counter()
+            self.counters["wall_time"] += now - mark
+            mark = now
+            self._checkpoint(every_s)  # the first: the dataset is never collected twice
         f = self.config.features
         caps = f" (at most {f.pretrain_max_updates:,} updates)" if f.pretrain_max_updates else ""
         begun, first_updates = time.perf_counter(), self._pretraining[1]
-        last_checkpoint = begun
 
         def epoch_done(epoch: int, updates: int, loss: float) -> None:
-            nonlocal mark, last_checkpoint
+            nonlocal mark
             self._pretraining = (epoch, updates)
             rate = (updates - first_updates) / max(time.perf_counter() - begun, 1e-9)
             on_phase(
@@ -290,10 +317,9 @@ class Trainer:
                 f.pretrain_epochs,
             )
             now = time.perf_counter()
-            if now - last_checkpoint >= self.config.run.pretrain_checkpoint_s:
-                self.counters["wall_time"] += now - mark
-                mark = last_checkpoint = now
-                self.store.save_checkpoint(self.state_dict())
+            self.counters["wall_time"] += now - mark
+            mark = now
+            self._checkpoint(every_s)
 
         self.features.pretrain(*self._pretraining, on_epoch=epoch_done)
         if self._cache is not None:  # only whole pre-trainings; the steps so far are the dataset's
@@ -317,7 +343,8 @@ class Trainer:
         self.features_ready = True
         self._pretraining = None
         self.counters["wall_time"] += time.perf_counter() - mark
-        self.store.save_checkpoint(self.state_dict())
+        self._save(self.state_dict())  # generation 0, over any epoch waiting in memory
+        self._saved_at = -math.inf  # and the first generation is written at once too
 
     def run_generation(self, backend: Backend, sampled: Sampled | None = None) -> tuple[dict[str, Any], Sampled | None]:
         """One generation. `sampled` is this generation's evaluated population when the previous
@@ -389,23 +416,23 @@ class Trainer:
         self.store.append_metrics(row)
         if self._log is not None:  # before the checkpoint: a stop between them repeats the generation
             self._log.write(row)
-        self._checkpoint_generation()
+        self._checkpoint(self.config.run.checkpoint_s)
         return row, upcoming
 
-    def _checkpoint_generation(self) -> None:
-        """While run() runs, at most every run.checkpoint_s: the state is otherwise kept in memory,
-        and written when run() ends for any reason (the budget, a stop, an error). Writing it every
-        generation (savez and fsync of the buffer, on the 2 cores the workers use) slowed an StS
-        run's short early generations by 6-9%. Only a killed process loses generations, at most
-        run.checkpoint_s of them, and a resume computes them again, the same (rows past the
-        checkpoint are dropped first). Called on its own, a generation is checkpointed at once."""
+    def _checkpoint(self, every_s: float) -> None:
+        """The state now, written if `every_s` seconds have passed since the last write and kept
+        in memory otherwise (see `_deferred_checkpoints`); written at once outside of it (a
+        generation run on its own). A resume drops the metrics rows past the checkpoint and
+        computes them again."""
         state = self.state_dict()
-        now = time.perf_counter()
-        if not self._deferring or now - self._saved_at >= self.config.run.checkpoint_s:
-            self.store.save_checkpoint(state)
-            self._unsaved, self._saved_at = None, now
+        if not self._deferring or time.perf_counter() - self._saved_at >= every_s:
+            self._save(state)
         else:
             self._unsaved = state
+
+    def _save(self, state: dict[str, dict[str, np.ndarray]]) -> None:
+        self.store.save_checkpoint(state)
+        self._unsaved, self._saved_at = None, time.perf_counter()
 
     def post_seeds(self) -> np.ndarray:
         """The post-evaluation seeds: the same every generation, so the best-so-far curve compares

@@ -278,8 +278,9 @@ class Trainer:
 
     def pretrain(self, backend: Backend, on_phase: PhaseCallback) -> None:
         """Random-action dataset and pre-training of the extractor, or their result from the cache;
-        checkpointed as generation 0. A long pre-training is also checkpointed at the end of an
-        epoch every run.pretrain_checkpoint_s, and resumes from there with the same numbers."""
+        checkpointed as generation 0. On the way the dataset is checkpointed once collected and an
+        epoch's end at most every run.pretrain_checkpoint_s (the last whole epoch when it stops),
+        and a resume goes on from there with the same numbers."""
         with self._deferred_checkpoints():
             self._pretrain(backend, on_phase)
 

@@ -26,7 +26,7 @@ from evofeat.rollout.pool import WorkersUnavailable
 from evofeat.runs import RunState, read_run
 from evofeat.signals import stop_reason
 from evofeat.store import METRICS_COLUMNS, RunStore, run_name
-from evofeat.trainer import Trainer, budget_note, check_runnable, evaluator_spec, pretraining_key
+from evofeat.trainer import Trainer, budget_note, check_runnable, evaluator_spec, pretraining_key, update_cap
 
 if TYPE_CHECKING:
     import pandas
@@ -201,13 +201,12 @@ def train_with_progress(
         console.print(f"{c.run.condition}: reusing the random-action dataset and pre-training in {cached.parent}", highlight=False)
     elif not trainer.features_ready:
         f = c.features
-        caps = f" (at most {f.pretrain_max_updates:,} updates)" if f.pretrain_max_updates else ""
         done = trainer.pretrained_epochs
         if done is None:
             doing = f"collecting {f.random_episodes:,} random-action episodes, then pre-training for {f.pretrain_epochs} epochs"
         else:
             doing = f"pre-training from epoch {done} of {f.pretrain_epochs}, on the random-action episodes of the checkpoint"
-        console.print(f"{c.run.condition}: {doing}{caps}", highlight=False)
+        console.print(f"{c.run.condition}: {doing}{update_cap(f)}", highlight=False)
     try:
         with TrainingProgress(console, c.run.steps, trainer.steps) as progress:
             trainer.run(progress, progress.phase)

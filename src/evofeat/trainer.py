@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from evofeat.agent import Agent
-from evofeat.config import Config, differences
+from evofeat.config import Config, FeaturesSection, differences
 from evofeat.es import OpenAIES
 from evofeat.errors import EvofeatError
 from evofeat.features.phase import (
@@ -99,6 +99,11 @@ def check_runnable(config: Config) -> tuple[int, int]:
     if config.condition.uses_extractor and device.startswith("cuda") and not torch.cuda.is_available():
         raise EvofeatError(f"features.device = {device!r} but this machine has no CUDA device: use cpu")
     return dims
+
+
+def update_cap(features: FeaturesSection) -> str:
+    """' (at most N updates)' when pre-training is capped, for the lines that announce it."""
+    return f" (at most {features.pretrain_max_updates:,} updates)" if features.pretrain_max_updates else ""
 
 
 def budget_note(config: Config) -> str | None:
@@ -286,8 +291,16 @@ class Trainer:
 
     def _pretrain(self, backend: Backend, on_phase: PhaseCallback) -> None:
         mark = time.perf_counter()
-        every_s = self.config.run.pretrain_checkpoint_s
         key = pretraining_key(self.config)
+
+        def checkpoint() -> None:
+            """The time so far into the counters, then a checkpoint if one is due."""
+            nonlocal mark
+            now = time.perf_counter()
+            self.counters["wall_time"] += now - mark
+            mark = now
+            self._checkpoint(self.config.run.pretrain_checkpoint_s)
+
         if self._pretraining is None:
             cached = self._cache.load(*key) if self._cache is not None else None
             if cached is not None:
@@ -299,16 +312,12 @@ class Trainer:
             self.counters["steps_features"] += int(data.steps.sum())
             self.features.fill(data.trajectories)
             self._pretraining = (0, 0)
-            now = time.perf_counter()
-            self.counters["wall_time"] += now - mark
-            mark = now
-            self._checkpoint(every_s)  # the first: the dataset is never collected twice
+            checkpoint()  # the first: the dataset is never collected twice
         f = self.config.features
-        caps = f" (at most {f.pretrain_max_updates:,} updates)" if f.pretrain_max_updates else ""
+        caps = update_cap(f)
         begun, first_updates = time.perf_counter(), self._pretraining[1]
 
         def epoch_done(epoch: int, updates: int, loss: float) -> None:
-            nonlocal mark
             self._pretraining = (epoch, updates)
             rate = (updates - first_updates) / max(time.perf_counter() - begun, 1e-9)
             on_phase(
@@ -317,10 +326,7 @@ class Trainer:
                 epoch,
                 f.pretrain_epochs,
             )
-            now = time.perf_counter()
-            self.counters["wall_time"] += now - mark
-            mark = now
-            self._checkpoint(every_s)
+            checkpoint()
 
         self.features.pretrain(*self._pretraining, on_epoch=epoch_done)
         if self._cache is not None:  # only whole pre-trainings; the steps so far are the dataset's

@@ -1,5 +1,5 @@
 """The cost table of docs/estimates.md: what `evofeat experiment PRESET --dry-run` prints for each
-preset, as one markdown table (the same estimates: evofeat.plan.grid_estimates). They come from a
+preset, as one markdown table (the same estimates: evofeat.console.estimate.grid_estimates). They come from a
 few seconds of measurement, so the machine's load goes into them: the header says what it was.
 
     python benchmarks/estimates.py                      # the paper's presets, workers: one per core
@@ -15,8 +15,8 @@ import platform
 from pathlib import Path
 
 from evofeat.config import PRESETS_DIR
-from evofeat.experiments import load_experiment, run_configs
-from evofeat.plan import grid_estimates
+from evofeat.console.estimate import grid_estimates
+from evofeat.experiments.grid import load_experiment, run_configs
 
 
 def main() -> None:

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from evofeat.config import Condition, FeaturesSection
-from evofeat.features.phase import FeatureLearning
+from evofeat.training.feature_phase import FeatureLearning
 
 OBS, ACT, EPISODES, LENGTH, UPDATES = 22, 6, 200, 20, 200
 

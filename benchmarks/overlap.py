@@ -16,8 +16,8 @@ import tempfile
 
 def seconds_per_generation(condition: str, steps: int, workers: int, overlap: bool) -> tuple[float, float, int]:
     from evofeat.config import load_config
-    from evofeat.store import RunStore
-    from evofeat.trainer import Trainer
+    from evofeat.rundir.store import RunStore
+    from evofeat.training.trainer import Trainer
 
     config = load_config(None, {
         ("run", "condition"): condition, ("run", "steps"): steps, ("parallel", "workers"): workers,

@@ -28,8 +28,8 @@ from throughput import Recording, replay_episodes  # noqa: E402
 def recorded_batches(env: str, condition: str, steps: int):
     from evofeat.config import load_config
     from evofeat.rollout import make_backend
-    from evofeat.store import RunStore
-    from evofeat.trainer import Trainer, evaluator_spec
+    from evofeat.rundir.store import RunStore
+    from evofeat.training.trainer import Trainer, evaluator_spec
 
     overrides = {
         ("run", "env"): env, ("run", "condition"): condition, ("run", "steps"): steps,

@@ -28,8 +28,8 @@ import numpy as np  # noqa: E402
 
 from evofeat.config import load_config  # noqa: E402
 from evofeat.es import STRATEGIES, Strategy, make_strategy  # noqa: E402
-from evofeat.store import RunStore  # noqa: E402
-from evofeat.trainer import Trainer  # noqa: E402
+from evofeat.rundir.store import RunStore  # noqa: E402
+from evofeat.training.trainer import Trainer  # noqa: E402
 
 
 class Timed:

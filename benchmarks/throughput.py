@@ -194,8 +194,8 @@ def training_throughput(
     and (`replay`) of replaying their episodes in the raw environment."""
     from evofeat.config import load_config
     from evofeat.rollout import make_backend
-    from evofeat.store import RunStore
-    from evofeat.trainer import Trainer, evaluator_spec
+    from evofeat.rundir.store import RunStore
+    from evofeat.training.trainer import Trainer, evaluator_spec
 
     overrides = {
         ("run", "env"): env,

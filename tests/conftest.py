@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from evofeat.config import load_config
-from evofeat.store import RunStore
-from evofeat.trainer import Trainer
+from evofeat.rundir.store import RunStore
+from evofeat.training.trainer import Trainer
 
 TINY = {
     ("run", "steps"): 700,

@@ -11,8 +11,8 @@ from evofeat.analysis.report import analyse, mse_at, paper_tested, write_report
 from evofeat.analysis.statistics import bootstrap_mean_band, compare, step_curve
 from evofeat.config import load_config
 from evofeat.errors import EvofeatError
-from evofeat.runs import read_run
-from evofeat.store import METRICS_COLUMNS, RunStore, run_name
+from evofeat.rundir.runs import read_run
+from evofeat.rundir.store import METRICS_COLUMNS, RunStore, run_name
 
 # -- statistics -----------------------------------------------------------------------------------
 
@@ -180,8 +180,8 @@ def test_reports_need_neither_the_trainer_nor_torch():
     import sys
 
     code = (
-        "import sys, evofeat.analysis.report, evofeat.runs; "
-        "assert 'torch' not in sys.modules and 'evofeat.trainer' not in sys.modules, sorted(sys.modules)"
+        "import sys, evofeat.analysis.report, evofeat.rundir.runs; "
+        "assert 'torch' not in sys.modules and 'evofeat.training.trainer' not in sys.modules, sorted(sys.modules)"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr[-2000:]

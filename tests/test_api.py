@@ -12,16 +12,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import assert_one_line_error, wait_for
+from conftest import evofeat as evofeat_cli
 from rich.console import Console
+from test_analysis import fake_run
 
 import evofeat
-from conftest import assert_one_line_error, evofeat as evofeat_cli, wait_for
+from evofeat.console.progress import BAR_WIDTH, TrainingProgress
 from evofeat.errors import EvofeatError
-from evofeat.progress import BAR_WIDTH, TrainingProgress
 from evofeat.rollout.lockstep import make_env
+from evofeat.rundir.store import METRICS_COLUMNS, RunStore
 from evofeat.seeding import Purpose, episode_seeds
-from evofeat.store import METRICS_COLUMNS, RunStore
-from test_analysis import fake_run
 
 USAGE = Path(__file__).parent.parent / "docs" / "usage.md"  # its "From Python" section
 TINY = {"es.sample_size": 3, "eval.max_steps": 40, "eval.post_episodes": 2, "features.random_episodes": 20,

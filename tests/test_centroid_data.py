@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from evofeat.config import Condition, FeaturesSection
-from evofeat.features.phase import FeatureLearning
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
+from evofeat.training.feature_phase import FeatureLearning
 
 OBS, ACT = 3, 2
 

@@ -4,11 +4,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import TINY_ARGS as TINY
 from conftest import assert_one_line_error, evofeat
 
-from evofeat.store import RunStore
+from evofeat.rundir.store import RunStore
 
 pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
 

@@ -6,18 +6,19 @@ import time
 
 import numpy as np
 import pytest
+from conftest import CLOCK_COLUMNS, FEATURES, assert_one_line_error, evofeat, metrics_without_time
 from rich.console import Console
 
-import evofeat.experiments as experiment
+import evofeat.experiments.grid as experiment
+import evofeat.experiments.local as experiment_local
+from evofeat.console.progress import ExperimentProgress
 from evofeat.errors import EvofeatError
-from evofeat.experiments import parse_conditions, parse_seeds, plan_experiment, run_experiment
-from evofeat.progress import ExperimentProgress
-from evofeat.runs import read_runs, status_table
-from evofeat.features.phase import FeatureLearning, PretrainedCache
-from evofeat.store import RunStore
-from evofeat.trainer import Trainer, pretraining_key
-
-from conftest import CLOCK_COLUMNS, FEATURES, assert_one_line_error, evofeat, metrics_without_time
+from evofeat.experiments.grid import parse_conditions, parse_seeds, plan_experiment
+from evofeat.experiments.local import run_experiment
+from evofeat.rundir.runs import read_runs, status_table
+from evofeat.rundir.store import RunStore
+from evofeat.training.feature_phase import FeatureLearning, PretrainedCache
+from evofeat.training.trainer import Trainer, pretraining_key
 
 FAST_FEATURES = {**FEATURES, "run__steps": 1200, "features__pretrain_max_updates": 4, "features__continual_max_updates": 4}
 
@@ -102,7 +103,7 @@ def test_experiment_resumes_skips_finished_runs_and_records_failures(tmp_path, e
                 raise RuntimeError("simulated crash")
             super().run(on_generation)
 
-    monkeypatch.setattr(experiment, "Trainer", Failing)
+    monkeypatch.setattr(experiment_local, "Trainer", Failing)
     plan = plan_experiment(experiment_file, out)
     progress = quiet_progress(plan)
     runs = run_experiment(plan, progress)
@@ -220,8 +221,8 @@ def test_status_sums_the_running_runs_speed_into_a_time_left(tmp_path):
     """Two runs held by a trainer, at 100 and 300 steps/s over their last generations; one not
     started. status says 400 steps/s together and the time the steps left take at that pace."""
     from evofeat.config import load_config
-    from evofeat.runs import read_runs, status_summary
-    from evofeat.store import METRICS_COLUMNS
+    from evofeat.rundir.runs import read_runs, status_summary
+    from evofeat.rundir.store import METRICS_COLUMNS
 
     locks = []
     for seed, rate in ((1, 100.0), (2, 300.0), (3, None)):

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from conftest import TINY, metrics_without_time, train
 
-from evofeat.rollout import ProcessBackend
 from evofeat.config import load_config
-from evofeat.store import RunStore
-from evofeat.trainer import Trainer, evaluator_spec
+from evofeat.rollout import ProcessBackend
+from evofeat.rundir.store import RunStore
+from evofeat.training.trainer import Trainer, evaluator_spec
 
 pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
 

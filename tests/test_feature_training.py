@@ -2,12 +2,11 @@
 
 import numpy as np
 import pytest
-
 from conftest import FEATURES, stop_after
 from conftest import metrics_without_time as compared
 
-from evofeat.store import RunStore, load_npz
-from evofeat.trainer import Trainer
+from evofeat.rundir.store import RunStore, load_npz
+from evofeat.training.trainer import Trainer
 
 
 def run(tmp_path, name, config, generations=None):
@@ -74,7 +73,7 @@ def test_resume_of_a_star_run_equals_the_uninterrupted_run(tmp_path, tiny_config
 def test_saved_agent_replays_with_the_features_it_was_evolved_with(tmp_path, tiny_config):
     from evofeat.agent import Agent
     from evofeat.rollout import SerialBackend
-    from evofeat.trainer import evaluator_spec
+    from evofeat.training.trainer import evaluator_spec
 
     config = tiny_config(run__condition="AE-FM*", **FEATURES)
     store, trainer, _ = run(tmp_path, "run", config)
@@ -93,8 +92,8 @@ def test_buffer_feature_statistics_are_those_of_each_episode_run_alone(condition
     """feature_sums runs the buffer's episodes in lockstep, padded to the longest; each episode's
     features must be those its own kernel gives (LSTM state and window from its own start)."""
     from evofeat.config import Condition, FeaturesSection
-    from evofeat.features.phase import FeatureLearning
     from evofeat.nets.feature_kernels import make_kernel
+    from evofeat.training.feature_phase import FeatureLearning
 
     rng = np.random.default_rng(0)
     learning = FeatureLearning(Condition.parse(condition), FeaturesSection(hidden=8), 5, 2, seed=1)
@@ -203,7 +202,7 @@ def test_overlap_lags_the_policy_one_phase_and_stays_deterministic(tmp_path, tin
     """features.overlap: generation t's policy sees the extractor of phase t-2 (the pre-trained one
     in generations 1 and 2); the numbers are the same with 2 workers and after a stop and resume."""
     from evofeat.rollout import make_backend
-    from evofeat.trainer import evaluator_spec
+    from evofeat.training.trainer import evaluator_spec
 
     plain_config = tiny_config(run__condition="StS*", **FEATURES)
     config = tiny_config(run__condition="StS*", features__overlap=True, **FEATURES)

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import evofeat  # noqa: F401  (registers the environments)
-from evofeat.store import RunStore
-from evofeat.trainer import Trainer
+from evofeat.rundir.store import RunStore
+from evofeat.training.trainer import Trainer
 
 WALKER = ("evofeat/Walker2DBullet-v0", "evofeat/Walker2DBulletRef-v0")
 CHEETAH = ("evofeat/HalfCheetahBullet-v0", "evofeat/HalfCheetahBulletRef-v0")

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from conftest import FEATURES, evofeat, metrics_without_time, train
 
-from evofeat.store import RunStore
-from evofeat.trainer import Trainer, evaluator_spec
+from evofeat.rundir.store import RunStore
+from evofeat.training.trainer import Trainer, evaluator_spec
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")]
 

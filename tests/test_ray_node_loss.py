@@ -7,11 +7,10 @@ import time
 
 import numpy as np
 import pytest
-
-from evofeat.store import RunStore
-
 from conftest import evofeat, start, wait_for
 from conftest import metrics_without_time as comparable
+
+from evofeat.rundir.store import RunStore
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")]
 

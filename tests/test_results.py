@@ -6,13 +6,12 @@ import json
 from pathlib import Path
 
 import pytest
-
 from conftest import CLOCK_COLUMNS
 
 from evofeat.config import load_config
-from evofeat.records import RECORDS_FILE, cpu_kernels
-from evofeat.store import RunStore
-from evofeat.trainer import Trainer
+from evofeat.rundir.records import RECORDS_FILE, cpu_kernels
+from evofeat.rundir.store import RunStore
+from evofeat.training.trainer import Trainer
 
 pytestmark = pytest.mark.slow  # a pre-training of 1,000 random episodes per run
 

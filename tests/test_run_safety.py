@@ -10,13 +10,12 @@ import time
 import numpy as np
 import pytest
 import tomllib
-
-from evofeat.runlock import RunLock
-from evofeat.store import RunStore
-
-from conftest import TINY_ARGS as TINY
 from conftest import COMMAND, assert_one_line_error, evofeat, start, user_env, wait_for
+from conftest import TINY_ARGS as TINY
 from conftest import metrics_without_time as comparable
+
+from evofeat.rundir.runlock import RunLock
+from evofeat.rundir.store import RunStore
 
 pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
 
@@ -189,7 +188,7 @@ def test_runs_at_once_give_the_numbers_of_the_sequential_experiment(tmp_path):
 
 def test_plan_and_dry_run_estimate_without_writing_anything(tmp_path):
     from evofeat.config import load_config
-    from evofeat.plan import estimate
+    from evofeat.console.estimate import estimate
 
     config = load_config(None, {("run", "condition"): "StS*", ("run", "steps"): 5000, ("es", "sample_size"): 3,
                                 ("eval", "max_steps"): 40, ("eval", "post_episodes"): 2,
@@ -217,7 +216,7 @@ def test_a_run_folder_half_made_by_another_process_is_not_taken_for_a_finished_o
     """Two experiment processes planning one grid: the other has made checkpoint/ and its temporary
     config but not config.toml yet. Creating must then go on (exactly one process links config.toml)."""
     from evofeat.config import load_config
-    from evofeat.store import RunExists
+    from evofeat.rundir.store import RunExists
 
     config = load_config(None, {}).resolved()
     run = tmp_path / "walker2d-EtE-s1"

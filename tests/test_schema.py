@@ -7,17 +7,15 @@ import json
 import numpy as np
 import pytest
 import tomli_w
-
-from conftest import FEATURES
+from conftest import FEATURES, train
 from conftest import metrics_without_time as compared
-from conftest import train
 
 from evofeat.config import load_config
 from evofeat.errors import EvofeatError
 from evofeat.nets import MLPPolicy
+from evofeat.rundir.store import RunStore, load_npz
 from evofeat.schema import SCHEMA
-from evofeat.store import RunStore, load_npz
-from evofeat.trainer import Trainer, run_settings
+from evofeat.training.trainer import Trainer, run_settings
 
 
 def write(tmp_path, tables, name="config.toml"):

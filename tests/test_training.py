@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
-
 from conftest import metrics_without_time, train
 
-from evofeat.store import RunStore, load_npz
-from evofeat.trainer import Trainer
+from evofeat.rundir.store import RunStore, load_npz
+from evofeat.training.trainer import Trainer
 
 
 def test_metrics_rows_and_budget(tmp_path, tiny_config):
@@ -43,7 +42,7 @@ def test_resume_gives_the_same_run_as_never_stopping(tmp_path, tiny_config, stra
     stopped = RunStore.create(tmp_path / "stopped", config.resolved())
     trainer = Trainer(config, stopped)
     from evofeat.rollout import SerialBackend
-    from evofeat.trainer import evaluator_spec
+    from evofeat.training.trainer import evaluator_spec
 
     backend = SerialBackend(evaluator_spec(trainer.config))
     trainer.run_generation(backend)

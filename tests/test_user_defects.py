@@ -10,16 +10,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import COMMAND, TINY, TINY_ARGS, assert_one_line_error, start, user_env
+from conftest import evofeat as run_cli
+from conftest import metrics_without_time as comparable
 from rich.console import Console
 
 import evofeat
-from evofeat import hints
+from evofeat import messages
 from evofeat.errors import EvofeatError
-from evofeat.runlock import RunLock
-from evofeat.store import RunExists, RunStore, WriteFailed
-
-from conftest import COMMAND, TINY, TINY_ARGS, assert_one_line_error, evofeat as run_cli, start, user_env
-from conftest import metrics_without_time as comparable
+from evofeat.rundir.runlock import RunLock
+from evofeat.rundir.store import RunExists, RunStore, WriteFailed
 
 TINY_API = {f"{section}.{key}": value for (section, key), value in TINY.items() if key != "steps"}
 SMALL_FEATURES = {
@@ -31,7 +31,7 @@ SMALL_FEATURES = {
 @pytest.fixture(autouse=True)
 def python_wording(monkeypatch):
     """Messages in the API's words, whatever an in-process CLI test set before."""
-    monkeypatch.setattr(hints, "_command_line", False)
+    monkeypatch.setattr(messages, "_command_line", False)
 
 
 def quiet() -> Console:
@@ -372,8 +372,8 @@ def test_dir_of_the_package_lists_its_api():
 def test_counts_agree_with_their_nouns_and_a_reversed_seed_range_is_named():
     from evofeat.analysis.report import _reachability
     from evofeat.analysis.statistics import compare
-    from evofeat.experiments import parse_seeds
-    from evofeat.plan import Estimate, describe
+    from evofeat.console.estimate import Estimate, describe
+    from evofeat.experiments.grid import parse_seeds
 
     one = Estimate(1000, 1, 0, 10.0, 100.0, 1, 0, 0, 0.0, 0.1, 0.0)
     assert describe(one, "walker2d EtE")[0] == "walker2d EtE: budget 1,000 steps with 1 worker"
@@ -394,7 +394,7 @@ def test_a_run_of_one_generation_says_one_generation(tmp_path):
 def test_replay_says_how_many_frames_the_gif_holds(tmp_path):
     from PIL import Image
 
-    from evofeat.replay import write_animation
+    from evofeat.console.replay import write_animation
 
     still, moving = np.zeros((8, 8, 3), np.uint8), np.full((8, 8, 3), 200, np.uint8)
     path = tmp_path / "a.gif"
@@ -408,10 +408,10 @@ def test_replay_says_how_many_frames_the_gif_holds(tmp_path):
 
 def test_figures_fit_their_titles_share_the_fitness_axis_log_wide_mse_and_draw_runs_below_a_band(tmp_path):
     from PIL import Image
+    from test_analysis import fake_run
 
     from evofeat.analysis.figures import curves_figure, mse_figure
     from evofeat.analysis.report import analyse, write_report
-    from test_analysis import fake_run
 
     mse = {"StS": [np.array([0.5, 0.6]), np.array([0.4, 0.5]), np.array([0.4, 0.4])],
            "StS*": [np.array([0.5, 0.6]), np.array([1e-3, 2e-3]), np.array([1e-4, 3e-4])]}

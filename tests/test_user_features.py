@@ -11,24 +11,26 @@ import time
 import gymnasium
 import numpy as np
 import pytest
+from conftest import TINY_ARGS, assert_one_line_error, metrics_without_time
+from conftest import evofeat as evofeat_cli
 from rich.console import Console
 
 import evofeat
-from conftest import TINY_ARGS, assert_one_line_error, evofeat as evofeat_cli, metrics_without_time
-from evofeat import progress as progress_module, shell
+from evofeat import messages
 from evofeat.config import load_config, setting_key
+from evofeat.console import progress as progress_module
+from evofeat.console.progress import BAR_WIDTH, ExperimentProgress, TrainingProgress
 from evofeat.envs import ENVIRONMENTS
 from evofeat.errors import EvofeatError
-from evofeat.experiments import parse_conditions
-from evofeat.progress import BAR_WIDTH, ExperimentProgress, TrainingProgress
+from evofeat.experiments.grid import parse_conditions
 from evofeat.rollout.lockstep import EpisodeBatch, LockstepEvaluator, env_dimensions, make_env
-from evofeat.runs import RunState, read_runs
+from evofeat.rundir.runs import RunState, read_runs
+from evofeat.rundir.store import RunStore, run_name
 from evofeat.seeding import Purpose, episode_seeds
-from evofeat.store import RunStore, run_name
-from evofeat.trainer import Trainer, check_runnable, evaluator_spec, pretraining_key, run_settings
+from evofeat.training.trainer import Trainer, check_runnable, evaluator_spec, pretraining_key, run_settings
 
 TINY = {"es.sample_size": 3, "eval.max_steps": 40, "eval.post_episodes": 2, "parallel.backend": "serial"}
-HEAVY = ("torch", "pandas", "matplotlib", "ray", "pybullet", "scipy", "evofeat.trainer", "evofeat.features.phase")
+HEAVY = ("torch", "pandas", "matplotlib", "ray", "pybullet", "scipy", "evofeat.training.trainer", "evofeat.training.feature_phase")
 
 
 def test_importing_the_cli_loads_none_of_the_heavy_modules():
@@ -70,9 +72,9 @@ def test_commands_in_messages_are_those_the_shell_finds(tmp_path, monkeypatch):
     script.chmod(0o755)
     monkeypatch.setattr(sys, "argv", [str(script), "train"])
     monkeypatch.setenv("PATH", "/nonexistent")
-    assert shell.command("resume", "runs/a b") == f"{script} resume 'runs/a b'"  # not on PATH: its path
+    assert messages.command("resume", "runs/a b") == f"{script} resume 'runs/a b'"  # not on PATH: its path
     monkeypatch.setenv("PATH", str(script.parent))
-    assert shell.command("resume", "runs/x") == "evofeat resume runs/x"
+    assert messages.command("resume", "runs/x") == "evofeat resume runs/x"
 
 
 def _train(out, **keys):

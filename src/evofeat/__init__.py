@@ -10,8 +10,8 @@ from __future__ import annotations
 from typing import Any
 
 import evofeat.envs  # noqa: F401  (registers the evofeat/ gymnasium environments)
+from evofeat._version import __version__
 
-__version__ = "0.1.0"
 __all__ = ["Agent", "Run", "experiment", "load_run", "report", "resume", "train", "__version__"]
 API = {"Run", "experiment", "load_run", "report", "resume", "train"}
 

@@ -15,24 +15,23 @@ from typing import TYPE_CHECKING, Any, Literal, Union
 
 from rich.console import Console
 
-from evofeat import hints
+from evofeat import messages
 from evofeat.agent import Agent
 from evofeat.config import Config, did_you_mean, differences, load_config, setting_key
+from evofeat.console.progress import ExperimentProgress, TrainingProgress
 from evofeat.errors import EvofeatError
-from evofeat.progress import ExperimentProgress, TrainingProgress
-from evofeat.records import record
+from evofeat.messages import command, count
+from evofeat.processes import StdoutGuard, stop_reason
 from evofeat.rollout.pool import WorkersUnavailable
-from evofeat.runs import RunState, read_run
-from evofeat.shell import command
-from evofeat.signals import StdoutGuard, stop_reason
-from evofeat.store import METRICS_COLUMNS, RunExists, RunStore, WriteFailed, run_name
-from evofeat.words import count
+from evofeat.rundir.records import record
+from evofeat.rundir.runs import RunState, read_run
+from evofeat.rundir.store import METRICS_COLUMNS, RunExists, RunStore, WriteFailed, run_name
 
 if TYPE_CHECKING:  # torch, the trainer and pandas are imported where used: `evofeat --help` answers at once
     import pandas
 
-    from evofeat.features.phase import PretrainedCache
-    from evofeat.trainer import Trainer
+    from evofeat.training.feature_phase import PretrainedCache
+    from evofeat.training.trainer import Trainer
 
 ConfigSource = Union[str, os.PathLike, Mapping[str, Any], None]
 ExistOk = Literal[False, "resume", "restart"]
@@ -94,7 +93,7 @@ class Run:
     def best_agent(self) -> Agent:
         """The agent with the best post-evaluated fitness so far, set up to play the run's episodes
         (its episode length, action noise and environment options)."""
-        from evofeat.trainer import evaluator_spec
+        from evofeat.training.trainer import evaluator_spec
 
         agent = Agent.from_arrays(self._store.load_best())
         agent.spec = evaluator_spec(self.config)
@@ -159,8 +158,8 @@ def train(
     notebook cell run again goes on where it stopped; or "restart": train it again from zero with
     these settings, replacing what it recorded.
     """
-    from evofeat.features.phase import PretrainedCache
-    from evofeat.trainer import Trainer, check_runnable
+    from evofeat.training.feature_phase import PretrainedCache
+    from evofeat.training.trainer import Trainer, check_runnable
 
     if exist_ok not in (False, "resume", "restart"):
         raise EvofeatError(f"exist_ok must be False, 'resume' or 'restart', got {exist_ok!r}")
@@ -195,7 +194,7 @@ def _resume_as_called(path: Path, config: Config, progress: Progress) -> Run:
     if changed:
         raise EvofeatError(
             f"{path} was trained with other settings ({'; '.join(changed)}): use them, exist_ok='restart' "
-            f"to train it again from zero with these, or {hints.new_run()}"
+            f"to train it again from zero with these, or {messages.new_run()}"
         )
     p = config.parallel
     steps = config.run.steps if config.run.steps > made.run.steps else None
@@ -218,7 +217,7 @@ def resume(
     checkpoint starts again. A run whose metrics.csv has generations but whose checkpoint is
     missing is refused (starting again would write over them), unless `restart`: then it trains
     again from zero, replacing its metrics, best agent and checkpoint."""
-    from evofeat.trainer import Trainer
+    from evofeat.training.trainer import Trainer
 
     store = RunStore.open(path)
     out, err = consoles(progress)
@@ -261,7 +260,7 @@ def train_with_progress(
     """Run to the budget with a progress line. On Ctrl-C, SIGTERM or SIGHUP the last checkpoint
     stays, a line says how to go on, and the stop is raised again; so is WorkersUnavailable. At
     the end, lines say what to run next."""
-    from evofeat.trainer import budget_notes, pretraining_key, update_cap
+    from evofeat.training.trainer import budget_notes, pretraining_key, update_cap
 
     console, err_console = where
     c = trainer.config
@@ -305,7 +304,7 @@ def train_with_progress(
     except WorkersUnavailable as err:
         err_console.print(
             f"error: {err}; the checkpoint of generation {store.checkpoint_generation()} stays: continue with "
-            f"{hints.resume(store.path)} once workers can run (--ray-address local for a Ray on this machine)",
+            f"{messages.resume(store.path)} once workers can run (--ray-address local for a Ray on this machine)",
             highlight=False, markup=False,
         )
         raise
@@ -315,7 +314,7 @@ def train_with_progress(
     if not trainer.finished:  # the callback said stop
         console.print(
             f"stopped by the callback after generation {trainer.es.generation}, checkpointed: "
-            f"{hints.resume(store.path)} continues it",
+            f"{messages.resume(store.path)} continues it",
             highlight=False,
         )
         return
@@ -338,10 +337,10 @@ def train_with_progress(
 def going_on(store: RunStore, trainer: Trainer) -> str:
     """Where a stopped run stands and the call that continues it, for the line a stop prints."""
     if not store.has_checkpoint():
-        return f"before the first checkpoint; start it again from the beginning with {hints.resume(store.path)}"
+        return f"before the first checkpoint; start it again from the beginning with {messages.resume(store.path)}"
     if not trainer.features_ready:
-        return f"during pre-training; its random dataset and last whole epoch are checkpointed: go on with {hints.resume(store.path)}"
-    return f"after generation {store.checkpoint_generation()}; continue with {hints.resume(store.path)}"
+        return f"during pre-training; its random dataset and last whole epoch are checkpointed: go on with {messages.resume(store.path)}"
+    return f"after generation {store.checkpoint_generation()}; continue with {messages.resume(store.path)}"
 
 
 def experiment(
@@ -363,8 +362,9 @@ def experiment(
     (conditions, seeds, envs); `conditions` ("EtE,StS*" or a list) and `seeds` ("1-5" or a list)
     replace it. `parallel_runs` runs train at once with `workers_per_run` workers each. Failed runs
     leave RUN/error.txt and the others go on: check each Run's status."""
-    from evofeat.experiments import plan_experiment, run_at_once, run_experiment
-    from evofeat.trainer import budget_notes
+    from evofeat.experiments.grid import plan_experiment
+    from evofeat.experiments.local import run_at_once, run_experiment
+    from evofeat.training.trainer import budget_notes
 
     workers = run_workers(parallel_runs, workers_per_run, workers)
     console, _ = consoles(progress)
@@ -385,7 +385,7 @@ def experiment(
     on_cluster = plan.configs[0].parallel.backend == "ray" and plan.configs[0].parallel.ray_address not in (None, "local")
     with ExperimentProgress(console, plan.states()) as shown:
         if parallel_runs > 1 and on_cluster:
-            from evofeat.ray_runs import run_on_ray
+            from evofeat.experiments.ray_cluster import run_on_ray
 
             states = run_on_ray(plan, parallel_runs, shown)
         elif parallel_runs > 1:

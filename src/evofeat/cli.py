@@ -15,11 +15,10 @@ from typing import TYPE_CHECKING, Annotated, Any, Optional
 import typer
 from rich.console import Console
 
-from evofeat import __version__, hints
+from evofeat import __version__, messages
 from evofeat.errors import EvofeatError, WriteFailed
-from evofeat.shell import command
-from evofeat.signals import StdoutGuard, exit_status, stop_on_signals, stop_reason
-from evofeat.words import count
+from evofeat.messages import command, count
+from evofeat.processes import StdoutGuard, exit_status, stop_on_signals, stop_reason
 
 if TYPE_CHECKING:  # the commands import what they use, so that --version and --help answer at once
     import numpy as np
@@ -63,7 +62,7 @@ def _options(
     ] = False,
 ) -> None:
     """Evolution strategies for robot control with self-supervised feature extractors."""
-    hints.from_command_line()
+    messages.from_command_line()
 
 
 def fail(message: str) -> None:
@@ -173,8 +172,8 @@ def plan(
     """
     from evofeat import api
     from evofeat.config import load_config
-    from evofeat.plan import describe, estimate
-    from evofeat.trainer import budget_notes
+    from evofeat.console.estimate import describe, estimate
+    from evofeat.training.trainer import budget_notes
 
     changes = api.settings(sets_dict(set_), env=env, condition=condition, steps=steps, workers=workers)
     config = load_config(preset, changes).resolved()
@@ -261,7 +260,7 @@ def replay(
     evofeat replay runs/walker2d-StS-star-s3 --episodes 3 --seed 7 --every 1 --fps 50 --out walker.mp4
     """
     from evofeat import api
-    from evofeat.replay import check_animation_path, play, write_animation
+    from evofeat.console.replay import check_animation_path, play, write_animation
     from evofeat.seeding import Purpose, episode_seeds
 
     if out is not None:
@@ -289,8 +288,8 @@ def track(
     evofeat track --out track.png
     evofeat track --seed 7 --out track-7.pdf
     """
+    from evofeat.analysis.track_figure import draw_track
     from evofeat.envs.track import DEFAULT_TRACK_SEED, make_track
-    from evofeat.track_figure import draw_track
 
     if out.suffix.lower() not in (".png", ".pdf", ".svg"):
         fail(f"cannot write {str(out)!r}: use a .png, .pdf or .svg file")
@@ -365,9 +364,9 @@ def experiment(
 
 def grid_cost(file: str, conditions: str | None, seeds: str | None, overrides: dict, at_once: int) -> None:
     """experiment --dry-run: one estimate per env × condition (seeds cost alike), summed."""
-    from evofeat.experiments import load_experiment, run_configs
-    from evofeat.plan import describe, grid_estimates
-    from evofeat.trainer import budget_notes
+    from evofeat.console.estimate import describe, grid_estimates
+    from evofeat.experiments.grid import load_experiment, run_configs
+    from evofeat.training.trainer import budget_notes
 
     base, grid = load_experiment(file, conditions, seeds, overrides)
     total_s = core_hours = 0.0
@@ -396,7 +395,7 @@ def status(folder: Annotated[Path, typer.Argument(help="experiment folder, or on
     evofeat status exps/quick
     evofeat status runs/walker2d-EtE-s1
     """
-    from evofeat.runs import read_runs, status_summary, status_table
+    from evofeat.rundir.runs import read_runs, status_summary, status_table
 
     runs = read_runs(folder)
     console.print(status_table(runs))

@@ -23,8 +23,8 @@ from evofeat.analysis.figures import Band, draw_curves, draw_mse
 from evofeat.analysis.statistics import ALPHA, Comparison, bootstrap_mean_band, compare, smallest_p, step_curve
 from evofeat.config import CONDITIONS, Condition
 from evofeat.errors import EvofeatError
-from evofeat.runs import RunState, read_runs
-from evofeat.words import count
+from evofeat.messages import count
+from evofeat.rundir.runs import RunState, read_runs
 
 CONFIDENCE = 0.9  # the paper's band: 90% bootstrap confidence interval of the mean
 # fewer runs than this get no band: their figure draws the runs themselves (a bootstrap of 2 to 4

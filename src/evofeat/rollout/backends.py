@@ -24,9 +24,9 @@ from typing import Any
 from evofeat.config import ParallelSection
 from evofeat.errors import EvofeatError
 from evofeat.nets.feature_kernels import ExtractorWeights
+from evofeat.processes import start_without_main
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec, LockstepEvaluator
 from evofeat.rollout.pool import SINGLE_THREAD_ENV, Backend, PoolBackend, WorkerLost, WorkerPool
-from evofeat.spawning import start_without_main
 
 
 class SerialBackend:

@@ -15,8 +15,8 @@ from rich.table import Table
 
 from evofeat.config import CONDITIONS, Config
 from evofeat.errors import EvofeatError
-from evofeat.runlock import holder
-from evofeat.store import RunStore
+from evofeat.rundir.runlock import holder
+from evofeat.rundir.store import RunStore
 
 ERROR_FILE = "error.txt"
 RATE_GENERATIONS = 10  # a running run's steps/s is measured over this many of its last generations

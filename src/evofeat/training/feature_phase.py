@@ -22,15 +22,15 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
-from evofeat.arrays import flatten, nest
 from evofeat.config import Condition, FeaturesSection, differences, fingerprint
 from evofeat.errors import EvofeatError
 from evofeat.features.buffer import EpisodeBuffer
 from evofeat.features.extractors import EXTRACTORS, EpochCallback, ExtractorSettings
 from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
 from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
+from evofeat.rundir.arrays import flatten, nest
+from evofeat.rundir.store import FEATURE_COLUMNS, load_npz, save_npz_atomic
 from evofeat.seeding import Purpose, episode_seeds, stream
-from evofeat.store import FEATURE_COLUMNS, load_npz, save_npz_atomic
 
 Trajectory = tuple[np.ndarray, np.ndarray]
 Request = tuple[int, int, int]  # centroid episodes start..stop of a round: (round, start, stop)

@@ -1,12 +1,28 @@
-"""SIGTERM and SIGHUP stop evofeat as Ctrl-C does: batch schedulers send SIGTERM before they kill,
-and a closed terminal sends SIGHUP. The signal becomes a KeyboardInterrupt in the main thread, so
-every `finally` runs, workers are stopped and the last checkpoint stays."""
+"""How evofeat's processes start and stop.
+
+Stopping: SIGTERM and SIGHUP stop evofeat as Ctrl-C does (batch schedulers send SIGTERM before
+they kill, and a closed terminal sends SIGHUP). The signal becomes a KeyboardInterrupt in the main thread, so
+every `finally` runs, workers are stopped and the last checkpoint stays.
+
+Starting: spawned processes (rollout workers, an experiment's runs at once) import only what their
+target needs.
+
+multiprocessing's spawn runs the parent's `__main__` again in every child, to find functions
+defined there. Under the `evofeat` console script that is evofeat.cli with torch (200 MB per
+worker); from `python -` or some notebooks it is a file that does not exist and the child dies.
+Every target here lives in an evofeat module, so the children need no `__main__`: while one
+starts, multiprocessing sees an empty one. A consequence: an environment registered only in the
+user's script is not registered in the workers; name it as `module:id` (gymnasium's convention),
+which every worker imports.
+"""
 
 from __future__ import annotations
 
 import os
 import signal
 import sys
+import types
+from multiprocessing.process import BaseProcess
 from typing import Any, NoReturn
 
 STOPPING_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
@@ -76,3 +92,14 @@ class StdoutGuard:
 def exit_status(stop: KeyboardInterrupt) -> int:
     """128 + the signal's number, as a shell reports a process killed by it (130 for Ctrl-C)."""
     return 128 + (stop.signum if isinstance(stop, Stopped) else signal.SIGINT)
+
+
+def start_without_main(process: BaseProcess) -> None:
+    """process.start(), with the parent's `__main__` hidden from the child's preparation."""
+    main = sys.modules.get("__main__")
+    sys.modules["__main__"] = types.ModuleType("__main__")  # no __file__, no __spec__: nothing to re-run
+    try:
+        process.start()
+    finally:
+        if main is not None:
+            sys.modules["__main__"] = main

@@ -15,9 +15,10 @@ import os
 
 from rich.console import Console
 
-from evofeat.experiments import Plan, run_experiment
-from evofeat.progress import ExperimentProgress
-from evofeat.runs import RunState
+from evofeat.console.progress import ExperimentProgress
+from evofeat.experiments.grid import Plan
+from evofeat.experiments.local import run_experiment
+from evofeat.rundir.runs import RunState
 
 
 class RunTaker:

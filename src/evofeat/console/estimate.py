@@ -19,10 +19,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from evofeat.config import Config
+from evofeat.messages import count
 from evofeat.rollout.lockstep import EpisodeBatch, LockstepEvaluator
+from evofeat.rundir.store import RunStore
 from evofeat.seeding import Purpose, episode_seeds
-from evofeat.store import RunStore
-from evofeat.words import count
 
 MEASURED_EPISODES = 10
 CALIBRATION_S = 2.0
@@ -64,7 +64,7 @@ class Estimate:
 
 def estimate(config: Config, calibration_s: float = CALIBRATION_S) -> Estimate:
     """Measure and extrapolate (see the module docstring); nothing is written."""
-    from evofeat.trainer import Trainer, evaluator_spec
+    from evofeat.training.trainer import Trainer, evaluator_spec
 
     c = config.resolved()
     with tempfile.TemporaryDirectory() as tmp:

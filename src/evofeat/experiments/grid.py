@@ -1,4 +1,4 @@
-"""Experiments (DESIGN §7): a base run config and a grid env × condition × seed, each run in its own
+"""Experiments (DESIGN §7), planned: a base run config and a grid env × condition × seed, each run in its own
 directory under the experiment folder.
 
 Starting an experiment again continues it: finished runs are skipped, unfinished ones resume from
@@ -16,30 +16,18 @@ An experiment file is a run config (the sections of a preset) with an optional t
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
-import sys
-import time
-import traceback
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console
-
 from evofeat.config import Condition, Config, build_config, differences, load_config, read_toml, resolve_preset_path
 from evofeat.envs import resolve_env_id
 from evofeat.errors import EvofeatError
-from evofeat.features.phase import PretrainedCache
-from evofeat.progress import ExperimentProgress
-from evofeat.records import record
-from evofeat.rollout.pool import WorkersUnavailable
-from evofeat.runs import ERROR_FILE, RunState, read_run
-from evofeat.signals import stop_on_signals
-from evofeat.spawning import start_without_main
-from evofeat.store import RunExists, RunStore, WriteFailed, run_name
-from evofeat.trainer import Trainer, check_runnable
+from evofeat.rundir.runs import RunState, read_run
+from evofeat.rundir.store import RunExists, RunStore, run_name
+from evofeat.training.trainer import check_runnable
 
 GRID_KEYS = ("conditions", "seeds", "envs")
 SET_BY_GRID = ("env", "condition", "seed", "out")  # [run] keys the grid and --out decide
@@ -205,80 +193,3 @@ def _created(run_dir: Path, config: Config) -> RunStore:
         return RunStore.create(run_dir, config)
     except RunExists:
         return RunStore.open(run_dir)
-
-
-# -- running --------------------------------------------------------------------------------------
-
-
-def run_experiment(plan: Plan, progress: ExperimentProgress) -> list[RunState]:
-    """Run every unfinished run to its budget, one after the other, each with all workers.
-
-    Runs another process holds are left to it, so several experiment processes on one folder (on
-    one machine or on several sharing a disk) split the grid between them. Returns the runs' final
-    states. KeyboardInterrupt stops everything (checkpoints stay); any other exception ends only
-    its run, recorded in RUN/error.txt.
-    """
-    cache = PretrainedCache(plan.out / PRETRAINED_DIR)
-    for config, store in zip(plan.configs, plan.stores):
-        if read_run(store.path).status in ("finished", "running"):
-            continue
-        try:
-            lock = store.lock()
-        except EvofeatError:
-            continue  # taken by another process since we looked
-        try:
-            run = read_run(store.path)
-            if run.finished:  # finished by another process before we held it
-                continue
-            _train_one(config, store, cache, run, progress)
-        finally:
-            lock.release()
-    return plan.states()
-
-
-def run_at_once(plan: Plan, processes: int, progress: ExperimentProgress, poll_s: float = 2.0) -> list[RunState]:
-    """`processes` runs at once: as many processes each go through the plan with run_experiment,
-    and the run locks give every run to exactly one of them. A run's numbers do not depend on which
-    process trains it or on its worker count. SIGINT or SIGTERM here stops them all cleanly."""
-    context = mp.get_context("spawn")  # pybullet and torch must not be forked
-    started = [context.Process(target=_take_runs, args=(plan,), daemon=False) for _ in range(processes)]
-    for process in started:
-        start_without_main(process)
-    try:
-        while any(p.is_alive() for p in started):
-            progress.refresh(plan.states())
-            time.sleep(poll_s)
-    finally:
-        for process in started:
-            if process.is_alive():
-                process.terminate()  # SIGTERM: each stops its run as Ctrl-C would
-        for process in started:
-            process.join()
-    return plan.states()
-
-
-def _take_runs(plan: Plan) -> None:
-    """One of run_at_once's processes: quiet, and stopped by SIGTERM like the CLI."""
-    stop_on_signals()
-    try:
-        run_experiment(plan, ExperimentProgress(Console(quiet=True), plan.states()))
-    except KeyboardInterrupt:
-        pass  # checkpoints stay; the parent reports
-    except (WorkersUnavailable, WriteFailed) as err:
-        print(f"error: {err}", file=sys.stderr)
-
-
-def _train_one(config: Config, store: RunStore, cache: PretrainedCache, run: RunState, progress: ExperimentProgress) -> None:
-    error_file = store.path / ERROR_FILE
-    error_file.unlink(missing_ok=True)
-    record(store.path, "experiment")
-    progress.start(run)
-    error = None
-    try:
-        Trainer(config, store, cache=cache).run(progress.generation)
-    except (WorkersUnavailable, WriteFailed):
-        raise  # the next run would find no workers, or no space, either
-    except Exception as err:  # noqa: BLE001 - a failed run must not stop the grid
-        error_file.write_text(traceback.format_exc())
-        error = f"{type(err).__name__}: {err}"
-    progress.end(error)

@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from evofeat import hints
-from evofeat.arrays import flatten, nest
+from evofeat import messages
 from evofeat.config import Config, build_config, read_toml
 from evofeat.errors import EvofeatError, WriteFailed
-from evofeat.runlock import RunHeld, RunLock, holder
+from evofeat.rundir.arrays import flatten, nest
+from evofeat.rundir.runlock import RunHeld, RunLock, holder
 
 FEATURE_COLUMNS = ("feature_mse_policy", "feature_mse_buffer", "feature_train_time")  # NaN without an extractor
 METRICS_COLUMNS = (
@@ -52,8 +52,8 @@ class RunExists(EvofeatError):
             message = f"{path} is being trained by another process ({held_by}): wait for it, or stop that process first"
         else:
             message = (
-                f"run directory {path} already exists: continue it with {hints.resume(path)}"
-                f"{hints.rerun_resumes()}, or choose {hints.new_run()}"
+                f"run directory {path} already exists: continue it with {messages.resume(path)}"
+                f"{messages.rerun_resumes()}, or choose {messages.new_run()}"
             )
         super().__init__(message)
 

@@ -19,25 +19,25 @@ from typing import Any
 import numpy as np
 import torch
 
-from evofeat import hints
+from evofeat import messages
 from evofeat.agent import Agent
 from evofeat.config import Config, FeaturesSection, build_config, differences
-from evofeat.es import make_strategy
 from evofeat.errors import EvofeatError
-from evofeat.features.phase import (
-    AFTER_PRETRAINING,
-    feature_phase,
-    Pretrained,
-    PretrainedCache,
-)
+from evofeat.es import make_strategy
+from evofeat.messages import count
 from evofeat.nets import MLPPolicy, RunningNormalizer
 from evofeat.rollout import Backend, EpisodeBatch, EpisodeResults, make_backend
-from evofeat.schema import SCHEMA
 from evofeat.rollout.lockstep import EvaluatorSpec, env_dimensions, make_env
+from evofeat.rundir.store import RunStore, run_name
+from evofeat.schema import SCHEMA
 from evofeat.seeding import Purpose, episode_seeds, stream
-from evofeat.store import RunStore, run_name
-from evofeat.tb_log import TensorBoardLog, check_tensorboard
-from evofeat.words import count
+from evofeat.training.feature_phase import (
+    AFTER_PRETRAINING,
+    Pretrained,
+    PretrainedCache,
+    feature_phase,
+)
+from evofeat.training.tb_log import TensorBoardLog, check_tensorboard
 
 GenerationCallback = Callable[[dict[str, Any]], Any]  # returns False to stop after this generation
 PhaseCallback = Callable[[str, str, int, int], None]
@@ -143,7 +143,7 @@ def _refuse_lost_checkpoint(store: RunStore) -> None:
     if rows:
         raise EvofeatError(
             f"{store.path} has {count(len(rows), 'generation')} in metrics.csv but no checkpoint ({store.checkpoint_path} "
-            f"is missing): put it back, or start the run again from zero with {hints.resume(store.path, restart=True)}, "
+            f"is missing): put it back, or start the run again from zero with {messages.resume(store.path, restart=True)}, "
             "which replaces its metrics"
         )
     store.truncate_metrics(0)  # a header or row cut short by a killed process goes

@@ -12,8 +12,8 @@ import sys
 import time
 from pathlib import Path
 
-import evofeat
-from evofeat.store import writing
+from evofeat._version import __version__
+from evofeat.rundir.store import writing
 
 LIBRARIES = ("numpy", "torch", "pybullet", "gymnasium", "ray")
 RECORDS_FILE = "records.jsonl"
@@ -22,7 +22,7 @@ RECORDS_FILE = "records.jsonl"
 def git_commit() -> str | None:
     """The commit of the checkout evofeat runs from, with '-dirty' if it has changes; None when
     evofeat is installed from a wheel."""
-    source = Path(evofeat.__file__).resolve().parent
+    source = Path(__file__).resolve().parents[1]
     try:
         commit = subprocess.run(
             ["git", "-C", str(source), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=True
@@ -71,7 +71,7 @@ def record(run_dir: str | Path, action: str) -> None:
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "host": socket.gethostname(),
         "command": sys.argv,
-        "evofeat": evofeat.__version__,
+        "evofeat": __version__,
         "git_commit": git_commit(),
         "python": platform.python_version(),
         **{name: _version(name) for name in LIBRARIES},

@@ -117,7 +117,7 @@ def physics_clock(env_id: str) -> PhysicsClock:
 def measure(env_id: str, steps: int, seed: int) -> Timing:
     """Headline timing, then the physics time of the same episodes in a second, wrapped pass."""
     from evofeat.envs import resolve_env_id
-    from evofeat.rollout.lockstep import make_env
+    from evofeat.envs.make import make_env
 
     resolved = resolve_env_id(env_id)
     env = make_env(resolved)

@@ -13,13 +13,16 @@ import numpy as np
 
 from evofeat.config import Condition, FeaturesSection
 from evofeat.training.feature_phase import FeatureLearning
+from evofeat.training.preflight import set_threads
 
 OBS, ACT, EPISODES, LENGTH, UPDATES = 22, 6, 200, 20, 200
 
 
 def ms_per_update(kind: str, threads: int) -> float:
     rng = np.random.default_rng(0)
-    learning = FeatureLearning(Condition.parse(kind), FeaturesSection(threads=threads), OBS, ACT, seed=1)
+    settings = FeaturesSection(threads=threads)
+    set_threads(settings)
+    learning = FeatureLearning(Condition.parse(kind), settings, OBS, ACT, seed=1)
     for _ in range(EPISODES):
         learning.buffer.add(rng.normal(size=(LENGTH + 1, OBS)), rng.uniform(-1, 1, (LENGTH, ACT)))
     learning.extractor.set_standardization(learning.buffer.all_observations())

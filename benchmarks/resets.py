@@ -18,8 +18,8 @@ import numpy as np
 
 import evofeat  # noqa: F401  (registers the environments)
 from evofeat.envs import lean_walkers
+from evofeat.envs.make import make_env
 from evofeat.envs.registry import ENVIRONMENTS
-from evofeat.rollout.lockstep import make_env
 
 
 def rebuild_world(env) -> None:

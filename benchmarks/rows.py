@@ -29,7 +29,8 @@ def recorded_batches(env: str, condition: str, steps: int):
     from evofeat.config import load_config
     from evofeat.rollout import make_backend
     from evofeat.rundir.store import RunStore
-    from evofeat.training.trainer import Trainer, evaluator_spec
+    from evofeat.training.preflight import evaluator_spec
+    from evofeat.training.trainer import Trainer
 
     overrides = {
         ("run", "env"): env, ("run", "condition"): condition, ("run", "steps"): steps,

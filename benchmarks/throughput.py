@@ -34,7 +34,7 @@ def random_steps(env_id: str, steps: int, seed: int) -> tuple[float, int]:
     """Seconds for `steps` random-action steps (resets on episode end) and the number of episodes."""
     os.environ.update({k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
     import evofeat  # noqa: F401
-    from evofeat.rollout.lockstep import make_env
+    from evofeat.envs.make import make_env
 
     env = make_env(env_id)
     rng = np.random.default_rng(seed)
@@ -68,7 +68,7 @@ def replay_episodes(env_id: str, episodes: list[tuple[int, np.ndarray]], env=Non
     reset with the seed, then step the recorded actions."""
     os.environ.update({k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
     import evofeat  # noqa: F401
-    from evofeat.rollout.lockstep import make_env
+    from evofeat.envs.make import make_env
 
     env = env if env is not None else make_env(env_id)
     start = time.perf_counter()
@@ -105,7 +105,7 @@ def replay_throughput(env_id: str, episodes: list[tuple[int, np.ndarray]], worke
 def _replay_server(conn, env_id: str) -> None:
     """A replay process: receive every episode once, then replay the shares it is sent, each
     answered with its seconds, until the driver hangs up."""
-    from evofeat.rollout.lockstep import make_env
+    from evofeat.envs.make import make_env
 
     episodes = conn.recv()
     env = make_env(env_id)
@@ -195,7 +195,8 @@ def training_throughput(
     from evofeat.config import load_config
     from evofeat.rollout import make_backend
     from evofeat.rundir.store import RunStore
-    from evofeat.training.trainer import Trainer, evaluator_spec
+    from evofeat.training.preflight import evaluator_spec
+    from evofeat.training.trainer import Trainer
 
     overrides = {
         ("run", "env"): env,

@@ -19,8 +19,8 @@ from test_analysis import fake_run
 
 import evofeat
 from evofeat.console.progress import BAR_WIDTH, TrainingProgress
+from evofeat.envs.make import make_env
 from evofeat.errors import EvofeatError
-from evofeat.rollout.lockstep import make_env
 from evofeat.rundir.store import METRICS_COLUMNS, RunStore
 from evofeat.seeding import Purpose, episode_seeds
 

@@ -1,4 +1,4 @@
-"""The centroid's data for feature learning (DESIGN §5, issue 10): whole episodes, one segment of
+"""The centroid's data for feature learning (training.centroid, DESIGN §5, issue 10): whole episodes, one segment of
 `segment_steps` transitions per episode at an offset drawn uniformly over it, topped up with more
 episodes until the segments hold `needed` transitions."""
 
@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from evofeat.config import Condition, FeaturesSection
-from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
+from evofeat.rollout.batch import EpisodeBatch, EpisodeResults
+from evofeat.seeding import Purpose, episode_seeds, round_index, stream
+from evofeat.training.centroid import CentroidSampler
 from evofeat.training.feature_phase import FeatureLearning
 
 OBS, ACT = 3, 2
@@ -26,19 +28,43 @@ def counting_episodes(lengths):
     return EpisodeResults(zeros, np.array(lengths), zeros, zeros, zeros, trajectories)
 
 
-def phase(needed=150):
+class Played:
+    """A backend whose episodes are `play(batch)`; it counts its calls and keeps their batches."""
+
+    def __init__(self, play):
+        self.play, self.calls = play, []
+
+    def evaluate_many(self, batches):
+        self.calls.append(batches)
+        return [self.play(batch) for batch in batches]
+
+
+def sampler(needed=150, backend=None):
     learning = FeatureLearning(Condition.parse("StS*"), FeaturesSection(segment_steps=100), OBS, ACT, seed=3)
     learning.buffer.capacity = needed * 100  # replace_fraction 0.01
     assert learning.needed == needed
-    return learning
+    return CentroidSampler(learning, segment_steps=100, seed=3, backend=backend)
+
+
+def rounds_of(batches, generation):
+    """(round, start, stop) of each batch, recognised by its seeds."""
+    found = []
+    for batch in batches:
+        for round_ in range(20):
+            seeds = episode_seeds(3, Purpose.FEATURE_EPISODES, round_index(generation, round_), 50)
+            start = int(np.flatnonzero(seeds == batch.seeds[0])[0]) if batch.seeds[0] in seeds else None
+            if start is not None:
+                found.append((round_, start, start + len(batch)))
+                break
+    return found
 
 
 def test_segments_of_long_episodes_spread_over_the_whole_episode():
-    learning = phase()
+    centroid = sampler()
     offsets, lengths = [], []
     for generation in range(1, 41):
-        learning.centroid_batches(np.zeros(7), (None, None), generation)
-        segments, steps = learning.centroid_data([counting_episodes([1000, 1000])], None, generation)
+        centroid.first_batches(np.zeros(7), (None, None), generation)
+        segments, steps = centroid.collect([counting_episodes([1000, 1000])], generation)
         assert steps == 2000  # every step of the centroid's episodes counts
         assert [len(a) for _, a in segments] == [100, 50]
         for obs, actions in segments:
@@ -53,20 +79,15 @@ def test_segments_of_long_episodes_spread_over_the_whole_episode():
 
 
 def test_short_episodes_go_in_whole_and_more_are_played_until_enough():
-    learning = phase()
-    asked = []
-
-    def more(requests):
-        asked.append(requests)
-        return [counting_episodes([30] * (stop - start)) for _, start, stop in requests]
-
-    assert [len(b) for b in learning.centroid_batches(np.zeros(7), (None, None), 7)] == [2]
-    segments, steps = learning.centroid_data([counting_episodes([30, 30])], more, generation=7)
+    backend = Played(lambda batch: counting_episodes([30] * len(batch)))
+    centroid = sampler(backend=backend)
+    assert [len(b) for b in centroid.first_batches(np.zeros(7), (None, None), 7)] == [2]
+    segments, steps = centroid.collect([counting_episodes([30, 30])], generation=7)
     assert [len(a) for _, a in segments] == [30] * 5
     assert all(obs[0, 0] == 0 for obs, _ in segments)
     # round r has ceil(left / 100) episodes: 1 for the 90, 60 and 30 transitions left after
     # round 0; with 30 per episode seen, the three rounds are planned and run in one call
-    assert asked == [[(1, 0, 1), (2, 0, 1), (3, 0, 1)]]
+    assert [rounds_of(batches, 7) for batches in backend.calls] == [[(1, 0, 1), (2, 0, 1), (3, 0, 1)]]
     assert steps == 150
 
 
@@ -85,32 +106,28 @@ def test_rounds_planned_ahead_give_the_data_of_rounds_run_one_after_another(seed
         drawn = [lengths.setdefault(int(s), int(typical * rng.uniform(1 - spread, 1 + spread)) + 1) for s in batch.seeds]
         return counting_episodes(drawn)
 
-    def one_after_another(learning, generation):
+    def one_after_another(centroid, generation):
         nonlocal rounds
-        segments, steps, round_, left = [], 0, 0, learning.needed
+        segments, steps, round_, left = [], 0, 0, centroid.features.needed
         while True:
             rounds += 1
-            batch = learning.centroid_batch(np.zeros(7), (None, None), generation, round_, 0, learning.round_count(left))
-            segments_r, steps_r, left = _consume(learning, play(batch, generation), generation, round_, left)
+            batch = centroid.batch(np.zeros(7), (None, None), generation, round_, 0, centroid.round_count(left))
+            segments_r, steps_r, left = _consume(centroid, play(batch, generation), generation, round_, left)
             segments += segments_r
             steps += steps_r
             if left <= 0:
                 return segments, steps
             round_ += 1
 
-    planned = phase(needed=400)
-    calls = rounds = 0
+    backend = Played(None)
+    planned = sampler(needed=400, backend=backend)
+    rounds = 0
     generations = range(1, 9)
     for generation in generations:
-
-        def more(requests, generation=generation):
-            nonlocal calls
-            calls += 1
-            return [play(planned.centroid_batch(np.zeros(7), (None, None), generation, *r), generation) for r in requests]
-
-        first = [play(b, generation) for b in planned.centroid_batches(np.zeros(7), (None, None), generation)]
-        segments, steps = planned.centroid_data(first, more, generation)
-        expected_segments, expected_steps = one_after_another(phase(needed=400), generation)
+        backend.play = lambda batch, generation=generation: play(batch, generation)
+        first = [play(b, generation) for b in planned.first_batches(np.zeros(7), (None, None), generation)]
+        segments, steps = planned.collect(first, generation)
+        expected_segments, expected_steps = one_after_another(sampler(needed=400), generation)
         assert steps == expected_steps
         assert len(segments) == len(expected_segments)
         for (obs, actions), (obs_e, actions_e) in zip(segments, expected_segments):
@@ -118,20 +135,19 @@ def test_rounds_planned_ahead_give_the_data_of_rounds_run_one_after_another(seed
             assert len(actions) == len(actions_e)
     # run one after another, every round after a generation's first is a call of its own
     sequential_calls = rounds - len(generations)
+    calls = len(backend.calls)
     assert calls < (sequential_calls / 3 if spread < 0.5 else sequential_calls), (calls, sequential_calls)
 
 
-def _consume(learning, results, generation, round_, left):
-    """One round of centroid_data's rule, written out: whole episodes, one segment each at an
-    offset drawn from the round's stream, the last cut to what is left."""
-    from evofeat.seeding import Purpose, stream
-
-    rng = stream(learning.seed, Purpose.FEATURE_SEGMENTS, generation * 1000 + round_)
+def _consume(centroid, results, generation, round_, left):
+    """One round of collect's rule, written out: whole episodes, one segment each at an offset
+    drawn from the round's stream, the last cut to what is left."""
+    rng = stream(centroid.seed, Purpose.FEATURE_SEGMENTS, generation * 1000 + round_)
     segments = []
     for obs, actions in results.trajectories:
         if left <= 0:
             break
-        n = min(learning.settings.segment_steps, len(actions), left)
+        n = min(centroid.segment_steps, len(actions), left)
         begin = int(rng.integers(0, len(actions) - n + 1))
         segments.append((obs[begin : begin + n + 1], actions[begin : begin + n]))
         left -= n
@@ -140,9 +156,9 @@ def _consume(learning, results, generation, round_, left):
 
 def test_the_segments_depend_on_the_run_seed_and_generation_only():
     def segments(generation):
-        learning = phase()
-        learning.centroid_batches(np.zeros(7), (None, None), generation)
-        return learning.centroid_data([counting_episodes([700, 900])], None, generation)[0]
+        centroid = sampler()
+        centroid.first_batches(np.zeros(7), (None, None), generation)
+        return centroid.collect([counting_episodes([700, 900])], generation)[0]
 
     a, b, c = segments(5), segments(5), segments(6)
     assert [s[0][0, 0] for s in a] == [s[0][0, 0] for s in b]
@@ -150,9 +166,9 @@ def test_the_segments_depend_on_the_run_seed_and_generation_only():
 
 
 def test_a_centroid_batch_plays_whole_episodes():
-    learning = phase()
-    batch = learning.centroid_batch(np.zeros(7), (None, None), generation=2, round_=0, start=0, stop=2)
+    centroid = sampler()
+    batch = centroid.batch(np.zeros(7), (None, None), generation=2, round_=0, start=0, stop=2)
     assert len(batch) == 2 and batch.record
-    tail = learning.centroid_batch(np.zeros(7), (None, None), generation=2, round_=0, start=1, stop=3)
+    tail = centroid.batch(np.zeros(7), (None, None), generation=2, round_=0, start=1, stop=3)
     np.testing.assert_array_equal(tail.seeds[:1], batch.seeds[1:])  # a seed depends on its place alone
     assert "max_steps" not in {f.name for f in fields(EpisodeBatch)}  # no batch can cut its episodes

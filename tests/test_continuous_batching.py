@@ -9,7 +9,8 @@ from evofeat.config import FeaturesSection
 from evofeat.features import EXTRACTORS, ExtractorSettings
 from evofeat.nets.mlp_policy import MLPPolicy
 from evofeat.rollout import lockstep
-from evofeat.rollout.lockstep import EpisodeBatch, EvaluatorSpec, LockstepEvaluator
+from evofeat.rollout.batch import EpisodeBatch, EvaluatorSpec
+from evofeat.rollout.lockstep import LockstepEvaluator
 
 SPEC = EvaluatorSpec("evofeat/Walker2DBullet-v0", hidden=8, max_steps=60, action_noise=0.01, rows=3)
 

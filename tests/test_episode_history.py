@@ -15,7 +15,9 @@ import numpy as np
 import pytest
 
 import evofeat  # noqa: F401  (registers the environments)
-from evofeat.rollout.lockstep import EpisodeBatch, EvaluatorSpec, LockstepEvaluator, make_env, resets_fresh
+from evofeat.envs.make import make_env, resets_fresh
+from evofeat.rollout.batch import EpisodeBatch, EvaluatorSpec
+from evofeat.rollout.lockstep import LockstepEvaluator
 
 pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
 

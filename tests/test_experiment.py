@@ -15,10 +15,12 @@ from evofeat.console.progress import ExperimentProgress
 from evofeat.errors import EvofeatError
 from evofeat.experiments.grid import parse_conditions, parse_seeds, plan_experiment
 from evofeat.experiments.local import run_experiment
+from evofeat.features.cache import PretrainedCache
 from evofeat.rundir.runs import read_runs, status_table
 from evofeat.rundir.store import RunStore
-from evofeat.training.feature_phase import FeatureLearning, PretrainedCache
-from evofeat.training.trainer import Trainer, pretraining_key
+from evofeat.training.feature_phase import FeatureLearning
+from evofeat.training.pretraining import pretraining_key
+from evofeat.training.trainer import Trainer
 
 FAST_FEATURES = {**FEATURES, "run__steps": 1200, "features__pretrain_max_updates": 4, "features__continual_max_updates": 4}
 

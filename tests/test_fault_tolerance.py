@@ -13,7 +13,8 @@ from conftest import TINY, metrics_without_time, train
 from evofeat.config import load_config
 from evofeat.rollout import ProcessBackend
 from evofeat.rundir.store import RunStore
-from evofeat.training.trainer import Trainer, evaluator_spec
+from evofeat.training.preflight import evaluator_spec
+from evofeat.training.trainer import Trainer
 
 pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
 
@@ -146,7 +147,8 @@ def test_pool_workers_get_an_extractors_weights_once_per_version_and_again_after
     from evofeat.config import FeaturesSection
     from evofeat.features import EXTRACTORS, ExtractorSettings
     from evofeat.nets.mlp_policy import MLPPolicy
-    from evofeat.rollout.lockstep import EpisodeBatch, EvaluatorSpec, LockstepEvaluator
+    from evofeat.rollout.batch import EpisodeBatch, EvaluatorSpec
+    from evofeat.rollout.lockstep import LockstepEvaluator
 
     spec = EvaluatorSpec("evofeat/Walker2DBullet-v0", hidden=8, max_steps=40, action_noise=0.01)
     serial = LockstepEvaluator(spec)

@@ -73,7 +73,7 @@ def test_resume_of_a_star_run_equals_the_uninterrupted_run(tmp_path, tiny_config
 def test_saved_agent_replays_with_the_features_it_was_evolved_with(tmp_path, tiny_config):
     from evofeat.agent import Agent
     from evofeat.rollout import SerialBackend
-    from evofeat.training.trainer import evaluator_spec
+    from evofeat.training.preflight import evaluator_spec
 
     config = tiny_config(run__condition="AE-FM*", **FEATURES)
     store, trainer, _ = run(tmp_path, "run", config)
@@ -124,9 +124,9 @@ def test_star_policy_inputs_are_normalised_with_the_current_extractor_on_the_buf
 
     def check(row):
         total, total_sq, count = trainer.features.feature_sums()
-        assert trainer.normalizer.count == count == trainer.features.buffer.transitions
-        np.testing.assert_array_equal(trainer.normalizer.sum, total)
-        np.testing.assert_array_equal(trainer.normalizer.sumsq, total_sq)
+        assert trainer.input.normalizer.count == count == trainer.features.buffer.transitions
+        np.testing.assert_array_equal(trainer.input.normalizer.sum, total)
+        np.testing.assert_array_equal(trainer.input.normalizer.sumsq, total_sq)
         checked.append(trainer.features.extractor.version)
 
     trainer.run(check)
@@ -202,7 +202,7 @@ def test_overlap_lags_the_policy_one_phase_and_stays_deterministic(tmp_path, tin
     """features.overlap: generation t's policy sees the extractor of phase t-2 (the pre-trained one
     in generations 1 and 2); the numbers are the same with 2 workers and after a stop and resume."""
     from evofeat.rollout import make_backend
-    from evofeat.training.trainer import evaluator_spec
+    from evofeat.training.preflight import evaluator_spec
 
     plain_config = tiny_config(run__condition="StS*", **FEATURES)
     config = tiny_config(run__condition="StS*", features__overlap=True, **FEATURES)

@@ -8,7 +8,8 @@ import pytest
 
 from evofeat.nets.mlp_policy import MLPPolicy
 from evofeat.rollout import ProcessBackend
-from evofeat.rollout.lockstep import EpisodeBatch, EvaluatorSpec, LockstepEvaluator
+from evofeat.rollout.batch import EpisodeBatch, EvaluatorSpec
+from evofeat.rollout.lockstep import LockstepEvaluator
 
 pytestmark = pytest.mark.slow  # subprocesses: `make test-fast` leaves them out
 

@@ -6,7 +6,7 @@ from collections import deque
 import numpy as np
 import pytest
 
-from evofeat.rollout.lockstep import EpisodeBatch
+from evofeat.rollout.batch import EpisodeBatch
 from evofeat.rollout.pool import PIPELINE_DEPTH, WorkerLost, WorkerPool
 
 

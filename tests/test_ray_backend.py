@@ -11,7 +11,8 @@ import pytest
 from conftest import FEATURES, evofeat, metrics_without_time, train
 
 from evofeat.rundir.store import RunStore
-from evofeat.training.trainer import Trainer, evaluator_spec
+from evofeat.training.preflight import evaluator_spec
+from evofeat.training.trainer import Trainer
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")]
 

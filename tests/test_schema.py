@@ -15,7 +15,8 @@ from evofeat.errors import EvofeatError
 from evofeat.nets import MLPPolicy
 from evofeat.rundir.store import RunStore, load_npz
 from evofeat.schema import SCHEMA
-from evofeat.training.trainer import Trainer, run_settings
+from evofeat.training.checkpoints import run_settings
+from evofeat.training.trainer import Trainer
 
 
 def write(tmp_path, tables, name="config.toml"):
@@ -109,7 +110,7 @@ def test_buffer_statistics_of_a_frozen_extractor_are_its_pretraining_data(tmp_pa
     store = RunStore.create(tmp_path / "run", config.resolved())
     trainer = Trainer(config, store)
     seen = []
-    trainer.run(lambda row: seen.append((trainer.normalizer.count, trainer.normalizer.sum.copy())))
+    trainer.run(lambda row: seen.append((trainer.input.normalizer.count, trainer.input.normalizer.sum.copy())))
     total, total_sq, count = trainer.features.feature_sums()
     assert len(seen) >= 2
     for n, sums in seen:  # the buffer's features, never updated by the samples' episodes

@@ -42,7 +42,7 @@ def test_resume_gives_the_same_run_as_never_stopping(tmp_path, tiny_config, stra
     stopped = RunStore.create(tmp_path / "stopped", config.resolved())
     trainer = Trainer(config, stopped)
     from evofeat.rollout import SerialBackend
-    from evofeat.training.trainer import evaluator_spec
+    from evofeat.training.preflight import evaluator_spec
 
     backend = SerialBackend(evaluator_spec(trainer.config))
     trainer.run_generation(backend)

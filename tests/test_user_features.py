@@ -21,13 +21,18 @@ from evofeat.config import load_config, setting_key
 from evofeat.console import progress as progress_module
 from evofeat.console.progress import BAR_WIDTH, ExperimentProgress, TrainingProgress
 from evofeat.envs import ENVIRONMENTS
+from evofeat.envs.make import env_dimensions, make_env
 from evofeat.errors import EvofeatError
 from evofeat.experiments.grid import parse_conditions
-from evofeat.rollout.lockstep import EpisodeBatch, LockstepEvaluator, env_dimensions, make_env
+from evofeat.rollout.batch import EpisodeBatch
+from evofeat.rollout.lockstep import LockstepEvaluator
 from evofeat.rundir.runs import RunState, read_runs
 from evofeat.rundir.store import RunStore, run_name
 from evofeat.seeding import Purpose, episode_seeds
-from evofeat.training.trainer import Trainer, check_runnable, evaluator_spec, pretraining_key, run_settings
+from evofeat.training.checkpoints import run_settings
+from evofeat.training.preflight import check_runnable, evaluator_spec
+from evofeat.training.pretraining import pretraining_key
+from evofeat.training.trainer import Trainer
 
 TINY = {"es.sample_size": 3, "eval.max_steps": 40, "eval.post_episodes": 2, "parallel.backend": "serial"}
 HEAVY = ("torch", "pandas", "matplotlib", "ray", "pybullet", "scipy", "evofeat.training.trainer", "evofeat.training.feature_phase")

@@ -15,12 +15,14 @@ from typing import Any
 import numpy as np
 
 from evofeat.config import episode_steps
+from evofeat.envs.make import env_dimensions, make_env
 from evofeat.errors import EvofeatError
 from evofeat.messages import count
 from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
 from evofeat.nets.mlp_policy import MLPPolicy
 from evofeat.nets.normalizer import normalize
-from evofeat.rollout.lockstep import ActionSpace, EpisodeBatch, EpisodeResults, EvaluatorSpec, env_dimensions, make_env
+from evofeat.rollout.batch import EpisodeBatch, EpisodeResults, EvaluatorSpec
+from evofeat.rollout.lockstep import ActionSpace
 from evofeat.rundir.arrays import flatten, nest
 from evofeat.seeding import Purpose, episode_seeds
 

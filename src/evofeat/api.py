@@ -30,7 +30,7 @@ from evofeat.rundir.store import METRICS_COLUMNS, RunExists, RunStore, WriteFail
 if TYPE_CHECKING:  # torch, the trainer and pandas are imported where used: `evofeat --help` answers at once
     import pandas
 
-    from evofeat.training.feature_phase import PretrainedCache
+    from evofeat.features.cache import PretrainedCache
     from evofeat.training.trainer import Trainer
 
 ConfigSource = Union[str, os.PathLike, Mapping[str, Any], None]
@@ -93,7 +93,7 @@ class Run:
     def best_agent(self) -> Agent:
         """The agent with the best post-evaluated fitness so far, set up to play the run's episodes
         (its episode length, action noise and environment options)."""
-        from evofeat.training.trainer import evaluator_spec
+        from evofeat.training.preflight import evaluator_spec
 
         agent = Agent.from_arrays(self._store.load_best())
         agent.spec = evaluator_spec(self.config)
@@ -158,8 +158,9 @@ def train(
     notebook cell run again goes on where it stopped; or "restart": train it again from zero with
     these settings, replacing what it recorded.
     """
-    from evofeat.training.feature_phase import PretrainedCache
-    from evofeat.training.trainer import Trainer, check_runnable
+    from evofeat.features.cache import PretrainedCache
+    from evofeat.training.preflight import check_runnable
+    from evofeat.training.trainer import Trainer
 
     if exist_ok not in (False, "resume", "restart"):
         raise EvofeatError(f"exist_ok must be False, 'resume' or 'restart', got {exist_ok!r}")
@@ -260,7 +261,8 @@ def train_with_progress(
     """Run to the budget with a progress line. On Ctrl-C, SIGTERM or SIGHUP the last checkpoint
     stays, a line says how to go on, and the stop is raised again; so is WorkersUnavailable. At
     the end, lines say what to run next."""
-    from evofeat.training.trainer import budget_notes, pretraining_key, update_cap
+    from evofeat.training.budget import budget_notes, update_cap
+    from evofeat.training.pretraining import pretraining_key
 
     console, err_console = where
     c = trainer.config
@@ -364,7 +366,7 @@ def experiment(
     leave RUN/error.txt and the others go on: check each Run's status."""
     from evofeat.experiments.grid import plan_experiment
     from evofeat.experiments.local import run_at_once, run_experiment
-    from evofeat.training.trainer import budget_notes
+    from evofeat.training.budget import budget_notes
 
     workers = run_workers(parallel_runs, workers_per_run, workers)
     console, _ = consoles(progress)

@@ -173,7 +173,7 @@ def plan(
     from evofeat import api
     from evofeat.config import load_config
     from evofeat.console.estimate import describe, estimate
-    from evofeat.training.trainer import budget_notes
+    from evofeat.training.budget import budget_notes
 
     changes = api.settings(sets_dict(set_), env=env, condition=condition, steps=steps, workers=workers)
     config = load_config(preset, changes).resolved()
@@ -366,7 +366,7 @@ def grid_cost(file: str, conditions: str | None, seeds: str | None, overrides: d
     """experiment --dry-run: one estimate per env × condition (seeds cost alike), summed."""
     from evofeat.console.estimate import describe, grid_estimates
     from evofeat.experiments.grid import load_experiment, run_configs
-    from evofeat.training.trainer import budget_notes
+    from evofeat.training.budget import budget_notes
 
     base, grid = load_experiment(file, conditions, seeds, overrides)
     total_s = core_hours = 0.0

@@ -24,8 +24,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from evofeat.envs import ENVIRONMENTS, env_info, resolve_env_id
 from evofeat.envs.registry import MUJOCO_REWARDS
 from evofeat.errors import EvofeatError
-from evofeat.schema import REPLACED, SCHEMA, migrate
 from evofeat.es import STRATEGIES, strategy_keys
+from evofeat.schema import REPLACED, SCHEMA, migrate
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -441,6 +441,21 @@ def load_config(
 def fingerprint(settings: dict[str, Any]) -> str:
     """SHA-256 of settings in a canonical JSON form: equal settings, equal fingerprints."""
     return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
+
+
+# The settings that never change what a run computes, in one place (docs/design.md#the-run-directory).
+# How and where it runs: [parallel], [log] and run.out. An experiment folder takes a run made under
+# other values of these alone.
+RESULTS_NEUTRAL: dict[str, Any] = {"parallel": True, "log": True, "run": {"out"}}
+# ... and where it ends or what it writes on the way: its budget, its early-stop rules, traces and
+# how often it checkpoints. A checkpoint may be resumed under other values of these too.
+RESUME_NEUTRAL: dict[str, Any] = {
+    **RESULTS_NEUTRAL,
+    "run": {"out", "steps", "trace", "pretrain_checkpoint_s", "checkpoint_s", "stop_fitness", "stop_patience"},
+}
+# [features] keys that pre-training never reads: a condition and its * twin share a pre-training
+# that differs in these alone.
+AFTER_PRETRAINING = ("continual_epochs", "continual_max_updates", "replace_fraction", "segment_steps", "overlap")
 
 
 def differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:

@@ -34,3 +34,10 @@ def episode_seeds(run_seed: int, purpose: Purpose, generation: int, count: int) 
     """`count` environment seeds (non-negative int64) for one purpose of one generation."""
     words = np.random.SeedSequence([int(run_seed), int(purpose), int(generation)]).generate_state(count)
     return words.astype(np.int64)
+
+
+def round_index(generation: int, round_: int) -> int:
+    """The `generation` argument of the streams and seeds of one round of a generation's centroid
+    episodes (DESIGN §5). Unique while a generation has fewer than 1,000 rounds; a round asks for
+    every transition still missing, so only episodes of a transition or two could need that many."""
+    return generation * 1000 + round_

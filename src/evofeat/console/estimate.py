@@ -20,7 +20,8 @@ import numpy as np
 
 from evofeat.config import Config
 from evofeat.messages import count
-from evofeat.rollout.lockstep import EpisodeBatch, LockstepEvaluator
+from evofeat.rollout.batch import EpisodeBatch
+from evofeat.rollout.lockstep import LockstepEvaluator
 from evofeat.rundir.store import RunStore
 from evofeat.seeding import Purpose, episode_seeds
 
@@ -64,7 +65,8 @@ class Estimate:
 
 def estimate(config: Config, calibration_s: float = CALIBRATION_S) -> Estimate:
     """Measure and extrapolate (see the module docstring); nothing is written."""
-    from evofeat.training.trainer import Trainer, evaluator_spec
+    from evofeat.training.preflight import evaluator_spec
+    from evofeat.training.trainer import Trainer
 
     c = config.resolved()
     with tempfile.TemporaryDirectory() as tmp:

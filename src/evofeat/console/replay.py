@@ -9,7 +9,8 @@ import numpy as np
 
 from evofeat.agent import Agent
 from evofeat.errors import EvofeatError
-from evofeat.rollout.lockstep import EvaluatorSpec, LockstepEvaluator
+from evofeat.rollout.batch import EvaluatorSpec
+from evofeat.rollout.lockstep import LockstepEvaluator
 
 ANIMATION_SUFFIXES = (".gif", ".mp4")
 

@@ -4,7 +4,7 @@ directory under the experiment folder.
 Starting an experiment again continues it: finished runs are skipped, unfinished ones resume from
 their checkpoint (the Trainer does that), failed ones are tried again. A run that fails leaves its
 traceback in RUN/error.txt and the others go on. Pre-training is shared through
-EXPERIMENT/pretrained/ (features.phase.PretrainedCache).
+EXPERIMENT/pretrained/ (features.cache.PretrainedCache).
 
 An experiment file is a run config (the sections of a preset) with an optional table, which
 `evofeat train` ignores:
@@ -27,7 +27,7 @@ from evofeat.envs import resolve_env_id
 from evofeat.errors import EvofeatError
 from evofeat.rundir.runs import RunState, read_run
 from evofeat.rundir.store import RunExists, RunStore, run_name
-from evofeat.training.trainer import check_runnable
+from evofeat.training.preflight import check_runnable
 
 GRID_KEYS = ("conditions", "seeds", "envs")
 SET_BY_GRID = ("env", "condition", "seed", "out")  # [run] keys the grid and --out decide

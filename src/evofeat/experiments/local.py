@@ -15,12 +15,12 @@ from evofeat.config import Config
 from evofeat.console.progress import ExperimentProgress
 from evofeat.errors import EvofeatError
 from evofeat.experiments.grid import PRETRAINED_DIR, Plan
+from evofeat.features.cache import PretrainedCache
 from evofeat.processes import start_without_main, stop_on_signals
 from evofeat.rollout.pool import WorkersUnavailable
 from evofeat.rundir.records import record
 from evofeat.rundir.runs import ERROR_FILE, RunState, read_run
 from evofeat.rundir.store import RunStore, WriteFailed
-from evofeat.training.feature_phase import PretrainedCache
 from evofeat.training.trainer import Trainer
 
 

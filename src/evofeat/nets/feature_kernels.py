@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
 # The rows a step is for: indices, or a slice when they lie side by side (views, not copies).
 Rows = np.ndarray | slice
 
@@ -52,6 +51,12 @@ class ExtractorWeights:
     kind: str
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
     version: int = 0
+
+    @property
+    def key(self) -> tuple[str, int]:
+        """What tells two extractors apart for a worker: kernels are rebuilt, and rows stepped
+        together, by this alone."""
+        return self.kind, self.version
 
 
 class Kernel:

@@ -25,7 +25,8 @@ from evofeat.config import ParallelSection
 from evofeat.errors import EvofeatError
 from evofeat.nets.feature_kernels import ExtractorWeights
 from evofeat.processes import start_without_main
-from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec, LockstepEvaluator
+from evofeat.rollout.batch import EpisodeBatch, EpisodeResults, EvaluatorSpec
+from evofeat.rollout.lockstep import LockstepEvaluator
 from evofeat.rollout.pool import SINGLE_THREAD_ENV, Backend, PoolBackend, WorkerLost, WorkerPool
 
 
@@ -138,7 +139,7 @@ class ProcessPool(WorkerPool):
         (LockstepEvaluator.kernel), so the arrays (~120 KB for StS) need not be pickled and sent
         with each of a generation's 20-30 chunks."""
         weights = chunk.extractor
-        key = None if weights is None else (weights.kind, weights.version)
+        key = None if weights is None else weights.key
         held, self._extractor_held[slot] = self._extractor_held[slot], key
         if weights is None or key != held:
             return chunk

@@ -7,117 +7,22 @@ turn costs cache; `EvaluatorSpec.rows` (parallel.rows) sets how many, and result
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from collections import deque
-from dataclasses import dataclass, replace
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium
 import numpy as np
 
+from evofeat.envs.make import env_dimensions, make_env, resets_fresh
 from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
 from evofeat.nets.mlp_policy import MLPPolicy
 from evofeat.nets.normalizer import normalize
+from evofeat.rollout.batch import MAX_ENVS, EpisodeBatch, EpisodeResults, EvaluatorSpec
 from evofeat.seeding import Purpose
 
-
-MAX_ENVS = 32
 StepHook = Callable[[int, gymnasium.Env], None]
-
-
-@dataclass(frozen=True)
-class EpisodeBatch:
-    """K episodes to run: row k plays params[k] on an environment reset with seeds[k].
-
-    `norm_mean`/`norm_inv_std` are None when input normalisation is off; `collect[k]` asks for the
-    policy-input sums of episode k (for the running normaliser). `extractor` is None for EtE.
-    `record` asks for every episode's observations and actions (data for feature learning);
-    `random_actions` plays uniformly random actions instead of the policy (the initial dataset).
-    Every episode runs to its end or to the evaluator's max_steps: none is ever cut shorter.
-    """
-
-    params: np.ndarray
-    seeds: np.ndarray
-    norm_mean: np.ndarray | None = None
-    norm_inv_std: np.ndarray | None = None
-    collect: np.ndarray | None = None
-    extractor: ExtractorWeights | None = None
-    record: bool = False
-    random_actions: bool = False
-
-    def __len__(self) -> int:
-        return int(self.seeds.shape[0])
-
-    def split(self, parts: int) -> list[EpisodeBatch]:
-        """Contiguous, nearly equal chunks (empty ones dropped) for `parts` workers."""
-        bounds = np.linspace(0, len(self), min(parts, len(self)) + 1).round().astype(int)
-        return [
-            replace(
-                self,
-                params=self.params[a:b],
-                seeds=self.seeds[a:b],
-                collect=None if self.collect is None else self.collect[a:b],
-            )
-            for a, b in zip(bounds[:-1], bounds[1:])
-            if b > a
-        ]
-
-
-@dataclass
-class EpisodeResults:
-    """Per-episode results. Input sums are kept per episode (K, d) and summed by the caller in
-    episode order, so the normaliser does not depend on how episodes were split among workers."""
-
-    returns: np.ndarray
-    steps: np.ndarray
-    input_sum: np.ndarray
-    input_sumsq: np.ndarray
-    input_count: np.ndarray
-    trajectories: list[tuple[np.ndarray, np.ndarray]] | None = None
-
-    @staticmethod
-    def concatenate(parts: list[EpisodeResults]) -> EpisodeResults:
-        recorded = [p.trajectories for p in parts if p.trajectories is not None]
-        return EpisodeResults(
-            returns=np.concatenate([p.returns for p in parts]),
-            steps=np.concatenate([p.steps for p in parts]),
-            input_sum=np.concatenate([p.input_sum for p in parts]),
-            input_sumsq=np.concatenate([p.input_sumsq for p in parts]),
-            input_count=np.concatenate([p.input_count for p in parts]),
-            trajectories=[t for r in recorded for t in r] if recorded else None,
-        )
-
-
-@dataclass(frozen=True)
-class EvaluatorSpec:
-    """Everything a worker needs to build its evaluator (small and picklable).
-
-    `env_kwargs` are passed to gymnasium.make (e.g. the racecar's track_seed). `rows`: episodes
-    stepped together (at most MAX_ENVS). More rows share the policy's and the extractor's numpy
-    calls, but every pybullet world stepped in turn costs cache: on the 2-vCPU machines we measure on
-    one row was fastest for EtE and for StS alike (benchmarks/rows.py). Results never depend on it."""
-
-    env_id: str
-    hidden: int
-    max_steps: int
-    action_noise: float
-    env_kwargs: tuple[tuple[str, Any], ...] = ()
-    render_mode: str | None = None
-    rows: int = 1
-
-
-def env_dimensions(env: gymnasium.Env) -> tuple[int, int]:
-    """Observation size and the policy's outputs: one per action value (Box) or per choice (Discrete)."""
-    obs_space, act_space = env.observation_space, env.action_space
-    if not isinstance(act_space, (gymnasium.spaces.Box, gymnasium.spaces.Discrete)) or not isinstance(
-        obs_space, gymnasium.spaces.Box
-    ):
-        raise ValueError(
-            f"{env.spec.id if env.spec else env}: evofeat needs a Box observation space and Box or Discrete "
-            f"actions, got {type(obs_space).__name__} observations and {type(act_space).__name__} actions"
-        )
-    act_dim = int(act_space.n) if isinstance(act_space, gymnasium.spaces.Discrete) else int(np.prod(act_space.shape))
-    return int(np.prod(obs_space.shape)), act_dim
 
 
 @dataclass(frozen=True)
@@ -173,22 +78,6 @@ def _one_hot(choices: np.ndarray, dim: int) -> np.ndarray:
     return out
 
 
-def make_env(env_id: str, **kwargs: Any) -> gymnasium.Env:
-    """The bare environment: episode length is enforced by the evaluator, not by wrappers."""
-    return gymnasium.make(env_id, disable_env_checker=True, **kwargs).unwrapped
-
-
-def resets_fresh(env: gymnasium.Env) -> bool:
-    """Whether `reset` leaves `env` as a newly made one would be, so it may run episode after episode.
-
-    Simulators keep state that reset does not touch (pybullet's contact caches, Box2D's world and
-    broadphase), and an episode would then depend on the episodes its environment ran before, which
-    depend on how a generation was split among workers. An environment class says it resets fresh
-    with the class attribute `evofeat_fresh_reset = True` (evofeat's own do); any other one is made
-    anew for every episode."""
-    return bool(getattr(env, "evofeat_fresh_reset", False))
-
-
 class LockstepEvaluator:
     """Owns a growing pool of environments of one id and runs episode batches on them.
 
@@ -224,7 +113,7 @@ class LockstepEvaluator:
 
     def kernel(self, weights: ExtractorWeights | None):
         """The feature kernel for `weights`, rebuilt only when the extractor's version changes."""
-        key = None if weights is None else (weights.kind, weights.version)
+        key = None if weights is None else weights.key
         if key != self._kernel_key:
             if weights is not None and not weights.arrays:  # the pool sends arrays to a worker once
                 raise RuntimeError(f"extractor version {weights.version} came without its weights")
@@ -445,5 +334,5 @@ class _Rows:
 
 def _compatibility(batch: EpisodeBatch) -> tuple[Any, bool, bool]:
     """What rows stepped together must share: extractor version, action kind, normalisation on/off."""
-    key = None if batch.extractor is None else (batch.extractor.kind, batch.extractor.version)
+    key = None if batch.extractor is None else batch.extractor.key
     return key, batch.random_actions, batch.norm_mean is not None

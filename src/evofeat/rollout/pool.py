@@ -15,7 +15,7 @@ from collections import deque
 from collections.abc import Hashable
 from typing import Any, Protocol
 
-from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults
+from evofeat.rollout.batch import EpisodeBatch, EpisodeResults
 
 # Episodes end at different times: several chunks per worker, handed out as workers become free,
 # keep the cores busy to the end of a generation. (Rows stepped together are not bound by chunks: a

@@ -15,8 +15,9 @@ from dataclasses import replace
 from typing import Any
 
 from evofeat.nets.feature_kernels import ExtractorWeights
+from evofeat.rollout.batch import EpisodeBatch, EpisodeResults, EvaluatorSpec
+from evofeat.rollout.lockstep import LockstepEvaluator
 from evofeat.rollout.pool import SINGLE_THREAD_ENV, PoolBackend, WorkerLost, WorkerPool, WorkersUnavailable
-from evofeat.rollout.lockstep import EpisodeBatch, EpisodeResults, EvaluatorSpec, LockstepEvaluator
 
 # Ray's servers listen on all interfaces unless the node address is loopback, which Ray picks only
 # with multi-machine clusters switched off; it reads the switch once, when it is imported.
@@ -61,10 +62,6 @@ class EpisodeActor:
         return self._evaluator.run(replace(chunk, extractor=extractor))
 
 
-def _version(weights: ExtractorWeights) -> tuple[str, int]:
-    return weights.kind, weights.version
-
-
 class ActorPool(WorkerPool):
     """One actor per slot, 1 CPU and one BLAS thread each; tokens are Ray object references.
 
@@ -91,8 +88,8 @@ class ActorPool(WorkerPool):
 
         shared = {}
         for chunk in chunks:
-            if chunk.extractor is not None and _version(chunk.extractor) not in shared:
-                key = _version(chunk.extractor)
+            if chunk.extractor is not None and chunk.extractor.key not in shared:
+                key = chunk.extractor.key
                 shared[key] = self._weights[key] if key in self._weights else ray.put(chunk.extractor)
         self._weights = shared
         return super().run(chunks)
@@ -106,7 +103,7 @@ class ActorPool(WorkerPool):
         return self._actors[slot].ready.remote()
 
     def _submit(self, slot: int, chunk: EpisodeBatch) -> Hashable:
-        weights = None if chunk.extractor is None else self._weights[_version(chunk.extractor)]
+        weights = None if chunk.extractor is None else self._weights[chunk.extractor.key]
         return self._actors[slot].run.remote(replace(chunk, extractor=None), weights)
 
     def _wait(self, tokens: list[Hashable], timeout: float) -> Hashable | None:

@@ -12,11 +12,12 @@ from rich.console import Console
 import evofeat.experiments.grid as experiment
 import evofeat.experiments.local as experiment_local
 from evofeat.console.progress import ExperimentProgress
+from evofeat.console.status import status_table
 from evofeat.errors import EvofeatError
 from evofeat.experiments.grid import parse_conditions, parse_seeds, plan_experiment
 from evofeat.experiments.local import run_experiment
 from evofeat.features.cache import PretrainedCache
-from evofeat.rundir.runs import read_runs, status_table
+from evofeat.rundir.runs import read_runs
 from evofeat.rundir.store import RunStore
 from evofeat.training.feature_phase import FeatureLearning
 from evofeat.training.pretraining import pretraining_key
@@ -223,7 +224,8 @@ def test_status_sums_the_running_runs_speed_into_a_time_left(tmp_path):
     """Two runs held by a trainer, at 100 and 300 steps/s over their last generations; one not
     started. status says 400 steps/s together and the time the steps left take at that pace."""
     from evofeat.config import load_config
-    from evofeat.rundir.runs import read_runs, status_summary
+    from evofeat.console.status import status_summary
+    from evofeat.rundir.runs import read_runs
     from evofeat.rundir.store import METRICS_COLUMNS
 
     locks = []

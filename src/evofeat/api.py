@@ -17,11 +17,11 @@ from rich.console import Console
 
 from evofeat import messages
 from evofeat.agent import Agent
-from evofeat.config import Config, did_you_mean, differences, load_config, setting_key
+from evofeat.config import Config, did_you_mean, differences, load_config, results_neutral, setting_key
 from evofeat.console.progress import ExperimentProgress, TrainingProgress
 from evofeat.errors import EvofeatError
 from evofeat.messages import command, count
-from evofeat.processes import StdoutGuard, stop_reason
+from evofeat.processes import StdoutGuard
 from evofeat.rollout.pool import WorkersUnavailable
 from evofeat.rundir.records import record
 from evofeat.rundir.runs import RunState, read_run
@@ -36,7 +36,7 @@ if TYPE_CHECKING:  # torch, the trainer and pandas are imported where used: `evo
 ConfigSource = Union[str, os.PathLike, Mapping[str, Any], None]
 ExistOk = Literal[False, "resume", "restart"]
 # what a run may differ in from the call that continues it with exist_ok="resume"
-NOT_COMPARED = {"parallel": True, "log": True, "run": {"out", "steps"}}
+NOT_COMPARED = results_neutral("steps")
 Progress = Union[bool, Console]  # True: print progress to stdout; a Console: print there
 # callback(run, row) after every generation (row: its metrics.csv row); False stops the run there
 Callback = Callable[["Run", dict[str, Any]], Any]
@@ -301,7 +301,7 @@ def train_with_progress(
 
             trainer.run(generation_done, progress.phase)
     except KeyboardInterrupt as stop:
-        err_console.print(f"{stop_reason(stop)} {going_on(store, trainer)}", highlight=False, markup=False)
+        err_console.print(messages.stopped(stop, going_on(store, trainer)), highlight=False, markup=False)
         raise
     except WorkersUnavailable as err:
         err_console.print(

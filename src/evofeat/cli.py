@@ -18,7 +18,7 @@ from rich.console import Console
 from evofeat import __version__, messages
 from evofeat.errors import EvofeatError, WriteFailed
 from evofeat.messages import command, count
-from evofeat.processes import StdoutGuard, exit_status, stop_on_signals, stop_reason
+from evofeat.processes import StdoutGuard, exit_status, stop_on_signals
 
 if TYPE_CHECKING:  # the commands import what they use, so that --version and --help answer at once
     import numpy as np
@@ -344,7 +344,7 @@ def experiment(
             workers_per_run=workers_per_run, progress=console, workers=workers, backend=backend, ray_address=ray_address,
         )
     except KeyboardInterrupt as stop:
-        err_console.print(f"{stop_reason(stop)}; run the same command again to continue (see `{command('status', out)}`)")
+        err_console.print(messages.stopped(stop, f"with its checkpoints; run the same command again to continue (see `{command('status', out)}`)"))
         raise typer.Exit(exit_status(stop)) from None
     except WorkersUnavailable as err:
         err_console.print(
@@ -395,7 +395,8 @@ def status(folder: Annotated[Path, typer.Argument(help="experiment folder, or on
     evofeat status exps/quick
     evofeat status runs/walker2d-EtE-s1
     """
-    from evofeat.rundir.runs import read_runs, status_summary, status_table
+    from evofeat.console.status import status_summary, status_table
+    from evofeat.rundir.runs import read_runs
 
     runs = read_runs(folder)
     console.print(status_table(runs))

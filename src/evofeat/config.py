@@ -444,15 +444,18 @@ def fingerprint(settings: dict[str, Any]) -> str:
 
 
 # The settings that never change what a run computes, in one place (docs/design.md#the-run-directory).
-# How and where it runs: [parallel], [log] and run.out. An experiment folder takes a run made under
-# other values of these alone.
-RESULTS_NEUTRAL: dict[str, Any] = {"parallel": True, "log": True, "run": {"out"}}
-# ... and where it ends or what it writes on the way: its budget, its early-stop rules, traces and
-# how often it checkpoints. A checkpoint may be resumed under other values of these too.
-RESUME_NEUTRAL: dict[str, Any] = {
-    **RESULTS_NEUTRAL,
-    "run": {"out", "steps", "trace", "pretrain_checkpoint_s", "checkpoint_s", "stop_fitness", "stop_patience"},
-}
+
+
+def results_neutral(*run_keys: str) -> dict[str, Any]:
+    """A model_dump `exclude` of how and where a run runs ([parallel], [log], run.out) and of
+    the [run] keys named, which decide only where it ends or what it writes on the way."""
+    return {"parallel": True, "log": True, "run": {"out", *run_keys}}
+
+
+# An experiment folder takes a run made under other values of these alone.
+RESULTS_NEUTRAL = results_neutral()
+# A checkpoint may be resumed under another budget, early-stop rules, traces and checkpoint times.
+RESUME_NEUTRAL = results_neutral("steps", "trace", "pretrain_checkpoint_s", "checkpoint_s", "stop_fitness", "stop_patience")
 # [features] keys that pre-training never reads: a condition and its * twin share a pre-training
 # that differs in these alone.
 AFTER_PRETRAINING = ("continual_epochs", "continual_max_updates", "replace_fraction", "segment_steps", "overlap")

@@ -12,8 +12,11 @@ from __future__ import annotations
 import os
 import shlex
 import shutil
+import signal
 import sys
 from pathlib import Path
+
+from evofeat.processes import Stopped
 
 
 def count(n: int, singular: str, plural: str | None = None) -> str:
@@ -62,3 +65,14 @@ def new_run() -> str:
 def rerun_resumes() -> str:
     """How a repeated train call continues its run (only the API can: a shell has resume)."""
     return "" if _command_line else ", or pass exist_ok='resume' to train"
+
+
+def stopped(stop: KeyboardInterrupt, going_on: str) -> str:
+    """The one line every stop prints, a run's or an experiment's: why it stopped (Ctrl-C, a
+    signal, a closed standard output), then `going_on`, where it stands and how to continue
+    ("after generation 7; continue with ...")."""
+    if isinstance(stop, Stopped) and stop.signum == signal.SIGPIPE:
+        reason = "stopped: standard output was closed (broken pipe)"
+    else:
+        reason = f"stopped by {stop.args[0]}" if isinstance(stop, Stopped) else "interrupted"
+    return f"{reason} {going_on}"

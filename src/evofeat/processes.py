@@ -50,12 +50,6 @@ def stop_on_signals() -> None:
             signal.signal(sig, _raise_stopped)
 
 
-def stop_reason(stop: KeyboardInterrupt) -> str:
-    if isinstance(stop, Stopped) and stop.signum == signal.SIGPIPE:
-        return "stopped: standard output was closed (broken pipe)"
-    return f"stopped by {stop.args[0]}" if isinstance(stop, Stopped) else "interrupted"
-
-
 class StdoutGuard:
     """sys.stdout for the consoles of progress and results, on which a reader that went away
     (`evofeat train … | head`) stops the run as SIGPIPE stops other Unix programs: the write that

@@ -15,7 +15,8 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 
-from evofeat.rundir.runs import ERROR_FILE, RunState, compact_steps, duration
+from evofeat.console.status import compact_steps, duration
+from evofeat.rundir.runs import ERROR_FILE, RunState
 
 
 class Throttle:

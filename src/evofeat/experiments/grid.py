@@ -22,7 +22,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from evofeat.config import Condition, Config, build_config, differences, load_config, read_toml, resolve_preset_path
+from evofeat.config import (
+    RESULTS_NEUTRAL,
+    Condition,
+    Config,
+    build_config,
+    differences,
+    load_config,
+    read_toml,
+    resolve_preset_path,
+)
 from evofeat.envs import resolve_env_id
 from evofeat.errors import EvofeatError
 from evofeat.rundir.runs import RunState, read_run
@@ -31,9 +40,6 @@ from evofeat.training.preflight import check_runnable
 
 GRID_KEYS = ("conditions", "seeds", "envs")
 SET_BY_GRID = ("env", "condition", "seed", "out")  # [run] keys the grid and --out decide
-# settings a run directory may be continued with: [parallel] and [log] do not change results, and
-# run.out may name the same folder by another path
-IRRELEVANT = {"parallel": True, "log": True, "run": {"out"}}
 PRETRAINED_DIR = "pretrained"
 
 
@@ -177,7 +183,7 @@ def plan_experiment(
     for config, run_dir in zip(configs, dirs):
         if (run_dir / "config.toml").is_file():
             made = RunStore.open(run_dir).load_config()
-            changed = differences(made.model_dump(exclude=IRRELEVANT), config.model_dump(exclude=IRRELEVANT))
+            changed = differences(made.model_dump(exclude=RESULTS_NEUTRAL), config.model_dump(exclude=RESULTS_NEUTRAL))
             if changed:
                 raise EvofeatError(
                     f"{run_dir} was started with other settings ({'; '.join(changed)}): "

@@ -19,12 +19,15 @@ $(STAMP): pyproject.toml
 run: install
 	$(BIN)/evofeat train presets/quick/walker2d.toml --out $(RUN_OUT)
 
+# two pytest-xdist workers (the machines we test on have 2 cores); the Ray tests share one of them
+PYTEST := $(BIN)/python -m pytest -q -n 2 --dist loadgroup
+
 test: install
-	$(BIN)/python -m pytest -q
+	$(PYTEST)
 
 # everything but the tests marked slow (CLI subprocesses, Ray clusters, long walker runs)
 test-fast: install
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(PYTEST) -m "not slow"
 
 # the docs site into site/ (not committed); --strict fails on a broken link or anchor
 docs: install

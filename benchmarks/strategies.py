@@ -71,7 +71,7 @@ def training(strategy: str, seed: int, steps: int, workers: int, out: Path) -> d
     trainer.run()
     wall = time.perf_counter() - started
     return {
-        "fitness": trainer.best_post_fitness,
+        "fitness": trainer.tally.best_post_fitness,
         "steps_per_s": trainer.steps / wall,
         "ms_ask_tell": 1000 * timed.seconds / trainer.es.generation,
         "generations": trainer.es.generation,

@@ -240,9 +240,9 @@ def resume(
             )
         if config.run.steps != recorded.run.steps:
             store.save_config(recorded.model_copy(update={"run": recorded.run.model_copy(update={"steps": config.run.steps})}))
-        if trainer.stopped_early:
+        if trainer.tally.stopped_early:
             out.print(f"{store.path} already finished, stopped early after generation {trainer.es.generation}: "
-                      f"{trainer.early_stop['reason']} (raise steps to go on)", highlight=False)
+                      f"{trainer.tally.early_stop['reason']} (raise steps to go on)", highlight=False)
         elif trainer.finished:
             out.print(f"{store.path} already finished: {trainer.steps:,} of {config.run.steps:,} steps (raise steps to go on)", highlight=False)
         else:
@@ -277,7 +277,7 @@ def train_with_progress(
     if trainer.features_ready and trainer.es.generation > 0:
         console.print(
             f"going on from generation {trainer.es.generation}: {trainer.steps:,} of {c.run.steps:,} steps done, "
-            f"best post-evaluated fitness {trainer.best_post_fitness:.2f}",
+            f"best post-evaluated fitness {trainer.tally.best_post_fitness:.2f}",
             highlight=False,
         )
     cached = cache.path(pretraining_key(c)[0]) if cache is not None else None
@@ -320,11 +320,11 @@ def train_with_progress(
             highlight=False,
         )
         return
-    if trainer.stopped_early:
-        console.print(f"stopped early after generation {trainer.es.generation}: {trainer.early_stop['reason']}", highlight=False)
+    if trainer.tally.stopped_early:
+        console.print(f"stopped early after generation {trainer.es.generation}: {trainer.tally.early_stop['reason']}", highlight=False)
     console.print(
         f"done: {count(trainer.es.generation, 'generation')}, {trainer.steps:,} steps, "
-        f"best post-evaluated fitness {trainer.best_post_fitness:.2f}",
+        f"best post-evaluated fitness {trainer.tally.best_post_fitness:.2f}",
         highlight=False,
     )
     console.print(f"run directory: {store.path}  (metrics.csv, best.npz, checkpoint/)", highlight=False)

@@ -5,11 +5,71 @@ generation, so it may use more than its budget."""
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
 
 from evofeat.config import Config, FeaturesSection, RunSection
 from evofeat.messages import count
 
 COUNTERS = ("steps_es", "steps_post", "steps_features")
+
+
+class Tally:
+    """Where a run stands: its steps by kind and wall time (`counters`), the best post-evaluated
+    fitness and the generation that reached it, and the early stop once a rule has ended it
+    ({"reason", "generation", "budget"}, RUN/early_stop.toml)."""
+
+    def __init__(self, run: RunSection) -> None:
+        self.run = run
+        self.counters: dict[str, Any] = {"steps_es": 0, "steps_post": 0, "steps_features": 0, "wall_time": 0.0}
+        self.best_post_fitness = -np.inf
+        self.best_generation = 0
+        self.early_stop: dict[str, Any] | None = None
+
+    @property
+    def steps(self) -> int:
+        return counted_steps(self.run, self.counters)
+
+    @property
+    def stopped_early(self) -> bool:
+        """An early-stop rule ended the run, under a budget no smaller than today's (a larger one
+        lets it go on)."""
+        return self.early_stop is not None and self.run.steps <= self.early_stop["budget"]
+
+    @property
+    def spent(self) -> bool:
+        return self.steps >= self.run.steps or self.stopped_early
+
+    def improved(self, fitness: float, generation: int) -> bool:
+        """Whether `fitness` is a new best (then kept as it)."""
+        if fitness > self.best_post_fitness:
+            self.best_post_fitness, self.best_generation = fitness, generation
+            return True
+        return False
+
+    def check_stop_rules(self, generation: int) -> None:
+        rule = stop_rule(self.run, self.best_post_fitness, self.best_generation, generation)
+        if rule is not None:
+            self.early_stop = {"reason": rule, "generation": generation, "budget": self.run.steps}
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        state = {k: np.array(v) for k, v in self.counters.items()}
+        state["best_post_fitness"] = np.array(self.best_post_fitness)
+        return state
+
+    def load_state_dict(
+        self, state: Mapping[str, np.ndarray], rows: list[dict[str, Any]], early_stop: dict[str, Any] | None, generation: int
+    ) -> None:
+        """The checkpoint's counters and best; the generation of the best (for run.stop_patience)
+        is metrics.csv's first row with its fitness (`rows`: older checkpoints do not hold it); the
+        recorded early stop if it is the checkpoint's own."""
+        for key in self.counters:
+            self.counters[key] = type(self.counters[key])(state[key])
+        self.best_post_fitness = float(state["best_post_fitness"])
+        self.best_generation = next((int(r["generation"]) for r in rows if r["best_post_fitness"] == self.best_post_fitness), 0)
+        if early_stop is not None and early_stop["generation"] == generation:  # not a stale one
+            self.early_stop = early_stop
 
 
 def counted_steps(run: RunSection, counters: Mapping[str, float]) -> int:

@@ -51,11 +51,8 @@ class Trainer:
         initial = self.policy.initial_params(stream(c.run.seed, Purpose.INIT), c.policy.init)
         self.es = make_strategy(c.es.strategy, initial, seed=c.run.seed, **c.es.settings())
         self.input = PolicyInput(c.policy, self.policy.n_inputs, c.run.seed)
-        self.counters = {"steps_es": 0, "steps_post": 0, "steps_features": 0, "wall_time": 0.0}
-        self.best_post_fitness = -np.inf
-        self.best_generation = 0  # the generation that reached best_post_fitness, for run.stop_patience
-        # {"reason", "generation", "budget"} once an early-stop rule has ended the run (RUN/early_stop.toml)
-        self.early_stop: dict[str, Any] | None = None
+        self.tally = budget.Tally(c.run)
+        self.counters = self.tally.counters
         self.features_ready = not self.features.needs_pretraining
         self.pretraining = Pretraining(c, self.features, self.counters, cache)
         self.checkpoints = Checkpoints(store)
@@ -71,7 +68,7 @@ class Trainer:
 
     @property
     def steps(self) -> int:
-        return budget.counted_steps(self.config.run, self.counters)
+        return self.tally.steps
 
     @property
     def pretrained_epochs(self) -> int | None:
@@ -80,26 +77,17 @@ class Trainer:
         return None if progress is None else progress[0]
 
     @property
-    def stopped_early(self) -> bool:
-        """An early-stop rule ended the run, under a budget no smaller than today's (a larger one
-        lets it go on)."""
-        return self.early_stop is not None and self.config.run.steps <= self.early_stop["budget"]
-
-    @property
     def finished(self) -> bool:
         """The budget is spent or an early-stop rule ended the run, and at least one generation ran
         (a random dataset larger than the budget would otherwise leave a run without an agent)."""
-        spent = self.steps >= self.config.run.steps or self.stopped_early
-        return self.features_ready and self.es.generation >= 1 and spent
+        return self.features_ready and self.es.generation >= 1 and self.tally.spent
 
     def state_dict(self) -> State:
         """A snapshot: every part's arrays are its own, so it can wait in memory to be written."""
-        trainer = {k: np.array(v) for k, v in self.counters.items()}
-        trainer["best_post_fitness"] = np.array(self.best_post_fitness)
         state = {
             "es": self.es.state_dict(),
             "normalizer": self.input.normalizer.state_dict(),
-            "trainer": trainer,
+            "trainer": self.tally.state_dict(),
             "run": recorded_settings(self.config),
         }
         state.update(self.features.state_dict())
@@ -112,22 +100,14 @@ class Trainer:
         check_resumable(self.store, state, self.config)
         self.es.load_state_dict(state["es"])
         self.input.normalizer.load_state_dict(state["normalizer"])
-        for key in self.counters:
-            self.counters[key] = type(self.counters[key])(state["trainer"][key])
-        self.best_post_fitness = float(state["trainer"]["best_post_fitness"])
-        self.features.load_state_dict(state)
-        # the generation of the best (for run.stop_patience) is metrics.csv's first row with its
-        # fitness: older checkpoints do not hold it
         rows = [r for r in self.store.read_metrics() if r["generation"] <= self.es.generation]
-        self.best_generation = next((int(r["generation"]) for r in rows if r["best_post_fitness"] == self.best_post_fitness), 0)
+        self.tally.load_state_dict(state["trainer"], rows, self.store.load_early_stop(), self.es.generation)
+        self.features.load_state_dict(state)
         if "pretraining" in state:
             self.pretraining.progress = (int(state["pretraining"]["epoch"]), int(state["pretraining"]["updates"]))
         else:
             self.features_ready = True
         self.store.truncate_metrics(self.es.generation)
-        recorded = self.store.load_early_stop()
-        if recorded is not None and recorded["generation"] == self.es.generation:  # not a stale one
-            self.early_stop = recorded
 
     # -- the loop ----------------------------------------------------------------------------
 
@@ -151,13 +131,12 @@ class Trainer:
                 evaluated = None
                 while not self.finished:
                     row, evaluated = self.run_generation(backend, evaluated)
-                    rule = budget.stop_rule(self.config.run, self.best_post_fitness, self.best_generation, self.es.generation)
-                    if rule is not None:
-                        self.early_stop = {"reason": rule, "generation": self.es.generation, "budget": self.config.run.steps}
+                    self.tally.check_stop_rules(self.es.generation)
                     if on_generation is not None and on_generation(row) is False:
                         break
-            if self.early_stop is not None and self.early_stop["generation"] == self.es.generation:
-                self.store.save_early_stop(self.early_stop)  # after the checkpoint it describes
+            stop = self.tally.early_stop
+            if stop is not None and stop["generation"] == self.es.generation:
+                self.store.save_early_stop(stop)  # after the checkpoint it describes
         finally:
             if self._log is not None:
                 self._log.close()
@@ -220,8 +199,7 @@ class Trainer:
         post = results[0]
         self.counters["steps_post"] += int(post.steps.sum())
         champion.fitness = float(post.returns.mean())
-        if champion.fitness > self.best_post_fitness:
-            self.best_post_fitness, self.best_generation = champion.fitness, t
+        if self.tally.improved(champion.fitness, t):
             self.store.save_best(champion.to_arrays())
         return champion, post, results[1:], upcoming
 
@@ -250,7 +228,7 @@ class Trainer:
             "generation": t,
             "steps": self.steps,
             **{k: self.counters[k] for k in budget.COUNTERS},
-            "best_post_fitness": self.best_post_fitness,
+            "best_post_fitness": self.tally.best_post_fitness,
             "gen_post_fitness": champion.fitness,
             "gen_best_fitness": float(fitness.max()),
             "gen_mean_fitness": float(fitness.mean()),

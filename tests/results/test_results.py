@@ -6,16 +6,14 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import CLOCK_COLUMNS
 
 from evofeat.config import load_config
 from evofeat.rundir.records import RECORDS_FILE, cpu_kernels
 from evofeat.rundir.store import RunStore
 from evofeat.training.trainer import Trainer
+from helpers import CLOCK_COLUMNS
 
-pytestmark = pytest.mark.slow  # a pre-training of 1,000 random episodes per run
-
-RESULTS = Path(__file__).resolve().parents[1] / "results"
+RESULTS = Path(__file__).resolve().parents[2] / "results"
 GENERATIONS = 3
 
 

@@ -12,8 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import assert_one_line_error, wait_for
-from conftest import evofeat as evofeat_cli
 from rich.console import Console
 from test_analysis import fake_run
 
@@ -23,10 +21,11 @@ from evofeat.envs.make import make_env
 from evofeat.errors import EvofeatError
 from evofeat.rundir.store import METRICS_COLUMNS, RunStore
 from evofeat.seeding import Purpose, episode_seeds
+from helpers import assert_one_line_error, tiny_settings, wait_for
+from helpers import evofeat as evofeat_cli
 
-USAGE = Path(__file__).parent.parent / "docs" / "usage.md"  # its "From Python" section
-TINY = {"es.sample_size": 3, "eval.max_steps": 40, "eval.post_episodes": 2, "features.random_episodes": 20,
-        "features.pretrain_epochs": 2, "features.hidden": 16}
+USAGE = Path(__file__).parents[2] / "docs" / "usage.md"  # its "From Python" section
+TINY = tiny_settings(**{"features.random_episodes": 20, "features.pretrain_epochs": 2, "features.hidden": 16})
 
 
 @pytest.mark.slow

@@ -8,13 +8,13 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import FEATURES, evofeat, metrics_without_time, train
 
 from evofeat.rundir.store import RunStore
 from evofeat.training.preflight import evaluator_spec
 from evofeat.training.trainer import Trainer
+from helpers import FEATURES, evofeat, metrics_without_time, train
 
-pytestmark = [pytest.mark.slow, pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")]
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")
 
 
 @pytest.fixture(scope="module", autouse=True)

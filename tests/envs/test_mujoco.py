@@ -6,7 +6,6 @@ import importlib.util
 import gymnasium
 import numpy as np
 import pytest
-from conftest import FEATURES, metrics_without_time, stop_after, train
 
 import evofeat  # noqa: F401  (registers the environments)
 from evofeat.config import load_config
@@ -14,6 +13,7 @@ from evofeat.envs import ENVIRONMENTS
 from evofeat.errors import EvofeatError
 from evofeat.rundir.store import RunStore, load_npz
 from evofeat.training.trainer import Trainer
+from helpers import FEATURES, metrics_without_time, stop_after, train
 
 pytestmark = pytest.mark.skipif(importlib.util.find_spec("mujoco") is None, reason="needs the mujoco extra")
 

@@ -19,13 +19,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
+from helpers import COMMAND
 
-from conftest import COMMAND
-
-pytestmark = pytest.mark.slow
-
-ROOT = Path(__file__).parents[1]
+ROOT = Path(__file__).parents[2]
 TINY_SETS = [
     "es.sample_size=3", "eval.max_steps=40", "eval.post_episodes=2", "features.random_episodes=10",
     "features.pretrain_epochs=1", "features.continual_epochs=1", "features.hidden=8",

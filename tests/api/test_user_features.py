@@ -11,8 +11,6 @@ import time
 import gymnasium
 import numpy as np
 import pytest
-from conftest import TINY_ARGS, assert_one_line_error, metrics_without_time
-from conftest import evofeat as evofeat_cli
 from rich.console import Console
 
 import evofeat
@@ -33,6 +31,8 @@ from evofeat.training.checkpoints import run_settings
 from evofeat.training.preflight import check_runnable, evaluator_spec
 from evofeat.training.pretraining import pretraining_key
 from evofeat.training.trainer import Trainer
+from helpers import TINY_ARGS, assert_one_line_error, metrics_without_time
+from helpers import evofeat as evofeat_cli
 
 TINY = {"es.sample_size": 3, "eval.max_steps": 40, "eval.post_episodes": 2, "parallel.backend": "serial"}
 HEAVY = ("torch", "pandas", "matplotlib", "ray", "pybullet", "scipy", "evofeat.training.trainer", "evofeat.training.feature_phase")
@@ -101,7 +101,7 @@ def test_a_callback_sees_every_generation_and_stops_the_run_resumably(tmp_path):
     assert stopped.status == "unfinished"
     best = list(stopped.metrics["best_post_fitness"])
     improved = [g for g in range(1, len(best) + 1) if g == 1 or best[g - 1] > best[g - 2]]
-    assert Trainer(stopped.config, RunStore(stopped.path)).best_generation == improved[-1]  # for stop_patience
+    assert Trainer(stopped.config, RunStore(stopped.path)).tally.best_generation == improved[-1]  # for stop_patience
     more = []
     said = io.StringIO()
     evofeat.resume(stopped.path, progress=Console(file=said), callback=lambda run, row: more.append(row["generation"]))

@@ -2,11 +2,11 @@
 pre-training cache do not depend on the strategy."""
 
 import pytest
-from conftest import FEATURES, TINY_ARGS, evofeat, metrics_without_time, train
 
 from evofeat.config import CONDITIONS
 from evofeat.es import STRATEGIES
 from evofeat.training.pretraining import pretraining_key
+from helpers import FEATURES, TINY_ARGS, evofeat, metrics_without_time, train
 
 # each condition with another strategy than openai-es, round robin
 PAIRS = [(condition, list(STRATEGIES)[1 + i % 4]) for i, condition in enumerate(CONDITIONS)]

@@ -8,15 +8,13 @@ import time
 
 import numpy as np
 import pytest
-from conftest import TINY, metrics_without_time, train
 
 from evofeat.config import load_config
 from evofeat.rollout import ProcessBackend
 from evofeat.rundir.store import RunStore
 from evofeat.training.preflight import evaluator_spec
 from evofeat.training.trainer import Trainer
-
-pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
+from helpers import TINY, metrics_without_time, train
 
 # Mid-run and mid-call: a tiny run's second backend call (the first generation's post-evaluation
 # with the second generation's population) hands out chunks 7 to 14.

@@ -6,7 +6,6 @@ import time
 
 import numpy as np
 import pytest
-from conftest import CLOCK_COLUMNS, FEATURES, assert_one_line_error, evofeat, metrics_without_time
 from rich.console import Console
 
 import evofeat.experiments.grid as experiment
@@ -22,6 +21,7 @@ from evofeat.rundir.store import RunStore
 from evofeat.training.feature_phase import FeatureLearning
 from evofeat.training.pretraining import pretraining_key
 from evofeat.training.trainer import Trainer
+from helpers import CLOCK_COLUMNS, FEATURES, assert_one_line_error, evofeat, metrics_without_time
 
 FAST_FEATURES = {**FEATURES, "run__steps": 1200, "features__pretrain_max_updates": 4, "features__continual_max_updates": 4}
 

@@ -4,14 +4,11 @@ the driver and a worker each waiting for the other to read."""
 import threading
 
 import numpy as np
-import pytest
 
 from evofeat.nets.mlp_policy import MLPPolicy
 from evofeat.rollout import ProcessBackend
 from evofeat.rollout.batch import EpisodeBatch, EvaluatorSpec
 from evofeat.rollout.lockstep import LockstepEvaluator
-
-pytestmark = pytest.mark.slow  # subprocesses: `make test-fast` leaves them out
 
 
 def test_chunks_and_results_larger_than_the_pipe_buffers_do_not_deadlock():

@@ -19,8 +19,6 @@ from evofeat.envs.make import make_env, resets_fresh
 from evofeat.rollout.batch import EpisodeBatch, EvaluatorSpec
 from evofeat.rollout.lockstep import LockstepEvaluator
 
-pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
-
 STALE_CONTACTS = Path(__file__).parent / "data" / "walker2d-stale-contacts.npz"
 
 

@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
-from conftest import FEATURES, stop_after
-from conftest import metrics_without_time as compared
 
 from evofeat.rundir.store import RunStore, load_npz
 from evofeat.training.trainer import Trainer
+from helpers import FEATURES, stop_after
+from helpers import metrics_without_time as compared
 
 
 def run(tmp_path, name, config, generations=None):

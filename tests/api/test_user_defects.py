@@ -10,9 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import COMMAND, TINY, TINY_ARGS, assert_one_line_error, start, user_env
-from conftest import evofeat as run_cli
-from conftest import metrics_without_time as comparable
 from rich.console import Console
 
 import evofeat
@@ -20,6 +17,9 @@ from evofeat import messages
 from evofeat.errors import EvofeatError
 from evofeat.rundir.runlock import RunLock
 from evofeat.rundir.store import RunExists, RunStore, WriteFailed
+from helpers import COMMAND, TINY, TINY_ARGS, assert_one_line_error, start, user_env
+from helpers import evofeat as run_cli
+from helpers import metrics_without_time as comparable
 
 TINY_API = {f"{section}.{key}": value for (section, key), value in TINY.items() if key != "steps"}
 SMALL_FEATURES = {
@@ -323,7 +323,7 @@ def test_integers_stand_for_floats_and_every_shipped_and_committed_config_loads(
     assert load_config(None, sets=["es.sigma=1", "parallel.lost_workers_timeout_s=5"]).es.sigma == 1.0
     assert settings(seed=np.int64(3)) == {("run", "seed"): 3}
     presets = sorted(PRESETS_DIR.glob("*/*.toml"))
-    committed = sorted((Path(__file__).parents[1] / "results").glob("*/*/config.toml"))
+    committed = sorted((Path(__file__).parents[2] / "results").glob("*/*/config.toml"))
     assert len(presets) >= 10 and committed
     for path in presets:
         load_config(path)

@@ -10,14 +10,12 @@ import time
 import numpy as np
 import pytest
 import tomllib
-from conftest import COMMAND, assert_one_line_error, evofeat, start, user_env, wait_for
-from conftest import TINY_ARGS as TINY
-from conftest import metrics_without_time as comparable
 
 from evofeat.rundir.runlock import RunLock
 from evofeat.rundir.store import RunStore
-
-pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
+from helpers import COMMAND, assert_one_line_error, evofeat, start, user_env, wait_for
+from helpers import TINY_ARGS as TINY
+from helpers import metrics_without_time as comparable
 
 FEATURE_TINY = [
     *TINY, "--condition", "StS", "--set", "features.hidden=8", "--set", "features.pretrain_epochs=2",

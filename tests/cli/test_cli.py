@@ -4,12 +4,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import TINY_ARGS as TINY
-from conftest import assert_one_line_error, evofeat
 
 from evofeat.rundir.store import RunStore
-
-pytestmark = pytest.mark.slow  # subprocesses or long runs: `make test-fast` leaves them out
+from helpers import TINY_ARGS as TINY
+from helpers import assert_one_line_error, evofeat
 
 
 @pytest.mark.parametrize(
@@ -148,7 +146,7 @@ def test_version_and_the_records_of_who_trained_a_run(tmp_path):
 def test_an_environment_of_your_own_by_module_and_id_on_every_worker(tmp_path):
     """tests/reach_env.py registers Reach-v0 when imported; the driver and each spawned worker import
     it from the name alone."""
-    here = Path(__file__).parent
+    here = Path(__file__).parents[1]  # tests/, where reach_env.py is
     result = evofeat(
         "train", "--env", "reach_env:Reach-v0", "--condition", "AE*", "--steps", 3000, "--out", tmp_path,
         "--set", "features.random_episodes=20", "--set", "features.pretrain_epochs=2", "--set", "es.sample_size=3",

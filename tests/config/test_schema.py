@@ -7,8 +7,6 @@ import json
 import numpy as np
 import pytest
 import tomli_w
-from conftest import FEATURES, train
-from conftest import metrics_without_time as compared
 
 from evofeat.config import load_config
 from evofeat.errors import EvofeatError
@@ -17,6 +15,8 @@ from evofeat.rundir.store import RunStore, load_npz
 from evofeat.schema import SCHEMA
 from evofeat.training.checkpoints import run_settings
 from evofeat.training.trainer import Trainer
+from helpers import FEATURES, train
+from helpers import metrics_without_time as compared
 
 
 def write(tmp_path, tables, name="config.toml"):

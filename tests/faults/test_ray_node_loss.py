@@ -7,14 +7,14 @@ import time
 
 import numpy as np
 import pytest
-from conftest import evofeat, start, wait_for
-from conftest import metrics_without_time as comparable
 
 from evofeat.rundir.store import RunStore
+from helpers import TINY_SETS, evofeat, start, wait_for
+from helpers import metrics_without_time as comparable
 
-pytestmark = [pytest.mark.slow, pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")]
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the ray extra")
 
-TINY = ["--set", "es.sample_size=3", "--set", "eval.max_steps=40", "--set", "eval.post_episodes=2", "--seed", 4]
+TINY = [*TINY_SETS, "--seed", 4]
 BOUND_S = 5
 
 

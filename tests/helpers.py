@@ -1,0 +1,123 @@
+"""Shared by the test modules (`from helpers import ...`; tests/ is on pytest's path): the tiny
+config, running and comparing runs, and the console command as a user runs it."""
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from evofeat.config import load_config
+from evofeat.rundir.store import RunStore
+from evofeat.training.trainer import Trainer
+
+# the one tiny config: a walker2d run of a few generations with short episodes (seconds, not minutes)
+TINY = {
+    ("run", "steps"): 700,
+    ("es", "sample_size"): 3,
+    ("eval", "max_steps"): 40,
+    ("eval", "post_episodes"): 2,
+    ("policy", "normalize_fraction"): 0.5,
+    ("parallel", "backend"): "serial",
+}
+
+
+# [features] for runs with an extractor that take seconds (tiny_config's keys)
+FEATURES = {
+    "features__random_episodes": 30,
+    "features__pretrain_epochs": 3,
+    "features__continual_epochs": 3,
+    "features__replace_fraction": 0.05,
+    "features__hidden": 16,
+    "run__steps": 2000,
+}
+CLOCK_COLUMNS = ("wall_time", "feature_train_time")  # the metrics that measure time, not the run
+
+
+
+def tiny(**changes):
+    """The tiny config with changes given as section__key=value."""
+    overrides = dict(TINY)
+    overrides.update({tuple(k.split("__")): v for k, v in changes.items()})
+    return load_config(None, overrides)
+
+
+def tiny_settings(**extra):
+    """The tiny config as the API's overrides ({"section.key": value}) for evofeat.train; its
+    budget and backend are the call's."""
+    return {".".join(key): value for key, value in TINY.items() if key[0] not in ("run", "parallel")} | extra
+
+
+# the tiny config as command-line flags: TINY_SETS leaves budget and backend to the command
+TINY_SETS = [
+    arg
+    for (section, key), value in TINY.items()
+    if section not in ("run", "parallel")
+    for arg in ("--set", f"{section}.{key}={value}")
+]
+TINY_ARGS = [*TINY_SETS, "--backend", "serial"]
+COMMAND = [sys.executable, "-c", "from evofeat.cli import main; main()"]
+
+
+def train(tmp_path, name, config, backend=None):
+    store = RunStore.create(tmp_path / name, config.resolved())
+    Trainer(config, store, backend).run()
+    return store
+
+
+def stop_after(generations):
+    """A generation callback that stops the run, as Ctrl-C would, once `generations` have run."""
+    seen = []
+
+    def callback(row):
+        seen.append(row)
+        if len(seen) == generations:
+            raise KeyboardInterrupt
+
+    return callback
+
+
+def metrics_without_time(run):
+    """A run's metrics.csv rows (from its RunStore or its folder) without the clock columns: what two
+    runs that should agree must agree on exactly."""
+    store = run if isinstance(run, RunStore) else RunStore(Path(run))
+    return [{k: v for k, v in row.items() if k not in CLOCK_COLUMNS} for row in store.read_metrics()]
+
+
+def user_env(**extra):
+    """The environment of a user who typed `evofeat`: the venv's bin on PATH, so messages name the
+    command so."""
+    env = dict(os.environ, **extra)
+    env["PATH"] = os.pathsep.join([os.path.dirname(sys.executable), env.get("PATH", "")])
+    return env
+
+
+def start(*args, cwd=None):
+    """`evofeat ARGS` as a user starts it, unbuffered so its output can be read as it comes."""
+    env = user_env(COLUMNS="200", PYTHONUNBUFFERED="1")
+    return subprocess.Popen(
+        [*COMMAND, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd
+    )
+
+
+def evofeat(*args, cwd=None):
+    """`evofeat ARGS` run to its end."""
+    process = start(*args, cwd=cwd)
+    out, err = process.communicate(timeout=300)
+    return subprocess.CompletedProcess(process.args, process.returncode, out, err)
+
+
+def assert_one_line_error(result, *fragments):
+    assert result.returncode == 2, result.stderr + result.stdout
+    assert "Traceback" not in result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    for fragment in fragments:
+        assert fragment in lines[0]
+
+
+def wait_for(predicate, timeout=120.0):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.05)

@@ -74,7 +74,7 @@ def assert_same_episode(lean, ref):
 def compare(env_ids, runs):
     """The lean env reused over all (seed, policy) runs, as the evaluator does, against a new
     reference env for each: the reference's reset keeps contact caches of the episode before
-    (tests/test_episode_history.py), so only its first episode is the episode of a seed."""
+    (tests/determinism/test_episode_history.py), so only its first episode is the episode of a seed."""
     lean = gymnasium.make(env_ids[0])
     ends = []
     for seed, make_policy in runs:

@@ -7,7 +7,7 @@ These environments build the same world (same MJCF, flags, floor, physics settin
 and compute the same observation, reward and termination with the same floating-point operations,
 but read the state with three batched queries per step (joints, links, robot-floor contacts) into
 preallocated arrays. For the same seed and actions an episode is the reference's, bit for bit
-(tests/test_lean_walkers.py), so the two are interchangeable in a run.
+(tests/envs/test_lean_walkers.py), so the two are interchangeable in a run.
 
 Quirks of the reference reproduced on purpose, so that numbers match (DESIGN §6):
 - the mean x/y position that defines the potential averages the robot's links AND the floor,
@@ -196,7 +196,7 @@ class LeanWalkerBase(gymnasium.Env):
     before depends on how a generation was split among workers, so a reset after any step removes
     the robot, and with it every manifold and pair it was in, and loads it again: the static floor
     keeps nothing of the episode, and an episode depends on its seed and actions alone
-    (tests/test_episode_history.py). Rebuilding the whole world, floor included, gives the same
+    (tests/determinism/test_episode_history.py). Rebuilding the whole world, floor included, gives the same
     episodes, but emptying pybullet's world alone costs about as much as loading the robot; it is
     done every RELOADS_PER_WORLD resets, to give back what pybullet keeps of removed bodies.
     `evofeat_fresh_reset` tells the evaluator that reset guarantees this.

@@ -10,7 +10,7 @@ termination stay the task's own in both modes.
 A reset leaves the simulator as a new one: `mj_resetData` returns every field of the MuJoCo state
 (positions, velocities, actuator activations, the solver's warm start, time) to the model's
 defaults, and the task then adds its reset noise drawn from `np_random`, which `reset(seed=...)`
-seeds anew. Hence `evofeat_fresh_reset` (tests/test_episode_history.py checks it bit for bit).
+seeds anew. Hence `evofeat_fresh_reset` (tests/determinism/test_episode_history.py checks it bit for bit).
 
 Importing this module needs the `mujoco` package (`pip install 'evofeat[mujoco]'`); the registry
 names the classes by entry point, so evofeat imports without it.

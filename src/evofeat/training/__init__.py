@@ -1,1 +1,1 @@
-
+"""One run's training (DESIGN §1): the generation loop and what it needs before and around it."""

@@ -65,6 +65,15 @@ def train(tmp_path, name, config, backend=None):
     return store
 
 
+def train_with_versions(tmp_path, name, config):
+    """A run trained to its end, its Trainer, and the extractor version after each generation."""
+    store = RunStore.create(tmp_path / name, config.resolved())
+    trainer = Trainer(config, store)
+    versions = []
+    trainer.run(lambda row: versions.append(trainer.features.extractor.version))
+    return store, trainer, versions
+
+
 def stop_after(generations):
     """A generation callback that stops the run, as Ctrl-C would, once `generations` have run."""
     seen = []

@@ -83,6 +83,7 @@ def test_seeds_conditions_and_grid_from_file_and_flags(experiment_file):
         experiment.load_experiment(experiment_file)
 
 
+@pytest.mark.slow
 def test_experiment_resumes_skips_finished_runs_and_records_failures(tmp_path, experiment_file, monkeypatch):
     out = tmp_path / "exp"
 

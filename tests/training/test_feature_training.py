@@ -1,4 +1,5 @@
-"""Runs with feature extractors: the * schedule, determinism across workers, resume."""
+"""Runs with feature extractors: the * schedule, saved agents, pre-training stops, input statistics,
+features.overlap (their determinism across workers and resume: tests/determinism/)."""
 
 import numpy as np
 import pytest
@@ -6,15 +7,8 @@ import pytest
 from evofeat.rundir.store import RunStore, load_npz
 from evofeat.training.trainer import Trainer
 from helpers import FEATURES, stop_after
+from helpers import train_with_versions as run
 from helpers import metrics_without_time as compared
-
-
-def run(tmp_path, name, config, generations=None):
-    store = RunStore.create(tmp_path / name, config.resolved())
-    trainer = Trainer(config, store)
-    versions = []
-    trainer.run(lambda row: versions.append(trainer.features.extractor.version))
-    return store, trainer, versions
 
 
 def test_star_condition_keeps_learning_and_tracks_policy_data(tmp_path, tiny_config):
@@ -36,38 +30,6 @@ def test_star_condition_keeps_learning_and_tracks_policy_data(tmp_path, tiny_con
     assert star_rows[last]["feature_mse_policy"] < base_rows[last]["feature_mse_policy"]
     agent = load_npz(star_store.best_path)
     assert str(agent["extractor_kind"]) == "StS" and "extractor/enc_w" in agent
-
-
-@pytest.mark.parametrize("condition", ["AE-FM*", "FStS"])
-def test_same_metrics_with_one_and_two_workers(tmp_path, tiny_config, condition):
-    serial, _, _ = run(tmp_path, "serial", tiny_config(run__condition=condition, **FEATURES))
-    pooled, _, _ = run(
-        tmp_path,
-        "pooled",
-        tiny_config(run__condition=condition, parallel__backend="processes", parallel__workers=2, **FEATURES),
-    )
-    np.testing.assert_equal(compared(serial), compared(pooled))
-
-
-@pytest.mark.parametrize("strategy", ["openai-es", "sep-cma-es"])
-def test_resume_of_a_star_run_equals_the_uninterrupted_run(tmp_path, tiny_config, strategy):
-    config = tiny_config(run__condition="StS*", es__strategy=strategy, **FEATURES)
-    straight, _, _ = run(tmp_path, "straight", config)
-    generations = len(straight.read_metrics())
-
-    stopped = RunStore.create(tmp_path / "stopped", config.resolved())
-    first = Trainer(config, stopped)
-    with pytest.raises(KeyboardInterrupt):
-        first.run(stop_after(2))
-    resumed = Trainer(config, RunStore.open(stopped.path))
-    assert resumed.es.generation == 2
-    resumed.run()
-    assert len(stopped.read_metrics()) == generations
-    np.testing.assert_equal(compared(stopped), compared(straight))
-    a, b = load_npz(straight.checkpoint_path), load_npz(stopped.checkpoint_path)
-    assert a.keys() == b.keys()
-    for key in a.keys() - {"trainer/wall_time"}:
-        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
 def test_saved_agent_replays_with_the_features_it_was_evolved_with(tmp_path, tiny_config):
@@ -147,7 +109,7 @@ def test_numbers_do_not_depend_on_the_torch_threads_the_process_started_with(tmp
 
 
 @pytest.mark.parametrize("checkpoint_s", [0, 3600])
-@pytest.mark.parametrize("stop_epoch", [1, 3])
+@pytest.mark.parametrize("stop_epoch", [1, pytest.param(3, marks=pytest.mark.slow)])
 def test_a_pre_training_stopped_mid_way_resumes_from_its_last_epoch_with_the_same_numbers(
     tmp_path, tiny_config, checkpoint_s, stop_epoch
 ):
@@ -198,6 +160,7 @@ class SampleVersions:
         self.inner.close()
 
 
+@pytest.mark.slow
 def test_overlap_lags_the_policy_one_phase_and_stays_deterministic(tmp_path, tiny_config):
     """features.overlap: generation t's policy sees the extractor of phase t-2 (the pre-trained one
     in generations 1 and 2); the numbers are the same with 2 workers and after a stop and resume."""

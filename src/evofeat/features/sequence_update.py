@@ -11,6 +11,12 @@ torch's (nn.LSTM with gates i, f, g, o, MSE, torch.optim.Adam); a test holds the
 reference's within float32 rounding over hundreds of updates. Parameters and Adam state are numpy
 views of the torch tensors, so checkpoints, export and the torch reference (`features.training =
 "torch"`) see one model; call `sync` before the optimiser's state is read.
+
+Every number of an update is the one the first version of this file computed (the runs of
+`features.training = "numpy"` must compute again what they computed): later versions changed only
+where the numbers go (preallocated buffers, `out=`, work that does not depend on the recurrence
+done once for all steps), never an operation or its order, and a gemm's operands only by their
+strides.
 """
 
 from __future__ import annotations
@@ -24,101 +30,25 @@ from torch import nn
 from evofeat.features.models import SequenceToSequence
 
 
-def _sigmoid(x: np.ndarray) -> np.ndarray:
-    out = np.negative(x)
-    np.exp(out, out=out)
-    out += 1.0
-    np.reciprocal(out, out=out)
-    return out
+class FlatAdam:
+    """torch.optim.Adam's arithmetic on a model whose parameters, gradients and two moments live
+    in three flat float32 buffers (the torch tensors become views of them), so a step is a dozen
+    whole-buffer operations instead of a dozen per tensor. Made at the start of a training phase;
+    it takes over the optimiser's moments and step count and gives them back with `sync`."""
 
-
-class _LSTMWeights:
-    """numpy views of one nn.LSTM layer's weights (gates i, f, g, o along the 4H axis)."""
-
-    def __init__(self, lstm: nn.LSTM) -> None:
-        self.w_ih = lstm.weight_ih_l0.detach().numpy()  # (4H, in)
-        self.w_hh = lstm.weight_hh_l0.detach().numpy()  # (4H, H)
-        self.b_ih = lstm.bias_ih_l0.detach().numpy()
-        self.b_hh = lstm.bias_hh_l0.detach().numpy()
-        self.hidden = self.w_hh.shape[1]
-
-
-def _run_lstm(projected: list[np.ndarray], w: _LSTMWeights, batch: int):
-    """The LSTM from a zero state over len(projected) steps; projected[t] = x_t W_ih^T + b.
-    Returns the hidden states and, per step, what backward needs: the gates, the previous cell
-    and hidden state, tanh(c) and the derivative of every gate's activation (in one (B, 4H) array)."""
-    hidden = w.hidden
-    h = np.zeros((batch, hidden), dtype=np.float32)
-    c = np.zeros((batch, hidden), dtype=np.float32)
-    saved, outputs = [], []
-    for t, pre in enumerate(projected):
-        gates = pre if t == 0 else pre + h @ w.w_hh.T
-        act = _sigmoid(gates)
-        act[:, 2 * hidden : 3 * hidden] = np.tanh(gates[:, 2 * hidden : 3 * hidden])
-        i, f, g, o = (act[:, k * hidden : (k + 1) * hidden] for k in range(4))
-        deriv = 1.0 - act
-        deriv *= act  # sigmoid' = s (1 - s) ...
-        deriv[:, 2 * hidden : 3 * hidden] = 1.0 - g * g  # ... and tanh' = 1 - g^2
-        c_prev, h_prev = c, h
-        c = f * c_prev
-        c += i * g
-        tc = np.tanh(c)
-        h = o * tc
-        saved.append((act, deriv, c_prev, tc, h_prev))
-        outputs.append(h)
-    return outputs, saved
-
-
-def _backward_lstm(dh_out: list[np.ndarray | None], saved, w: _LSTMWeights, dh_last: np.ndarray | None):
-    """BPTT: the gradients of the gate pre-activations at every step and of W_hh, given the
-    loss's gradient with respect to each step's output (None: none) and to the last state."""
-    hidden = w.hidden
-    dgates = [None] * len(saved)
-    dw_hh = np.zeros_like(w.w_hh)
-    dh_next, dc_next = dh_last, None
-    for t in reversed(range(len(saved))):
-        act, deriv, c_prev, tc, h_prev = saved[t]
-        i, f, g, o = (act[:, k * hidden : (k + 1) * hidden] for k in range(4))
-        dh = dh_out[t]
-        if dh_next is not None:
-            dh = dh_next if dh is None else dh + dh_next
-        dc = 1.0 - tc * tc
-        dc *= o
-        dc *= dh
-        if dc_next is not None:
-            dc += dc_next
-        d = np.concatenate([dc * g, dc * c_prev, dc * i, dh * tc], axis=1)
-        d *= deriv
-        dc_next = dc * f
-        dgates[t] = d
-        if t > 0:  # the first step starts from h = 0: no recurrent product, no gradient through it
-            dw_hh += d.T @ h_prev
-            dh_next = d @ w.w_hh
-        else:
-            dh_next = None
-    return dgates, dw_hh
-
-
-class SequenceUpdate:
-    """Minibatch updates of a SequenceToSequence model with its torch Adam optimiser, in numpy.
-
-    Made at the start of a training phase: the model's parameters, their gradients and Adam's two
-    moments then live in three flat float32 buffers (the torch tensors become views of them), so
-    Adam is a dozen whole-buffer operations instead of a dozen per tensor.
-    """
-
-    def __init__(self, model: SequenceToSequence, optimizer: torch.optim.Adam) -> None:
+    def __init__(self, model: nn.Module, optimizer: torch.optim.Adam) -> None:
         if len(optimizer.param_groups) != 1:
             raise ValueError("one parameter group expected")
         group = optimizer.param_groups[0]
         if group["amsgrad"] or group["maximize"] or group["weight_decay"]:
             raise ValueError("plain Adam expected (no amsgrad, maximize or weight decay)")
-        self.model, self.group = model, group
+        self.group = group
         params = list(model.parameters())
         total = sum(p.numel() for p in params)
         self.values, self.grads = np.empty(total, np.float32), np.zeros(total, np.float32)
         self.exp_avg, self.exp_avg_sq = np.zeros(total, np.float32), np.zeros(total, np.float32)
-        self.grad_of: dict[int, np.ndarray] = {}
+        self._scratch = np.empty(total, np.float32)
+        self._grad_of: dict[int, np.ndarray] = {}
         steps = set()
         offset = 0
         for p in params:
@@ -136,66 +66,29 @@ class SequenceUpdate:
             state["exp_avg"] = torch.from_numpy(self.exp_avg[part]).view(shape)
             state["exp_avg_sq"] = torch.from_numpy(self.exp_avg_sq[part]).view(shape)
             state["step"] = torch.tensor(0.0)
-            self.grad_of[id(p)] = self.grads[part].reshape(shape)
+            self._grad_of[id(p)] = self.grads[part].reshape(shape)
             offset += n
         if len(steps) != 1:
             raise ValueError(f"Adam's parameters have different step counts: {sorted(steps)}")
-        self.states = [optimizer.state[p] for p in params]
-        self.step = int(steps.pop())
+        self._states = [optimizer.state[p] for p in params]
+        self.step_count = int(steps.pop())
         self.sync()
-        self.encoder = _LSTMWeights(model.encoder)
-        self.decoder = _LSTMWeights(model.decoder)
-        self.out_w = model.output.weight.detach().numpy()  # (obs, H)
-        self.out_b = model.output.bias.detach().numpy()
 
     def sync(self) -> None:
         """Write Adam's step count into the torch optimiser's state (before it is saved)."""
-        for state in self.states:
-            state["step"].fill_(float(self.step))
+        for state in self._states:
+            state["step"].fill_(float(self.step_count))
 
-    def _gradient(self, param: nn.Parameter) -> np.ndarray:
-        return self.grad_of[id(param)]
+    def gradient(self, param: nn.Parameter) -> np.ndarray:
+        """The part of the flat gradient buffer that is `param`'s, in its shape."""
+        return self._grad_of[id(param)]
 
-    def _backward_into_grads(self, windows: np.ndarray, targets: np.ndarray) -> float:
-        batch, steps, obs = windows.shape
-        enc, dec, m = self.encoder, self.decoder, self.model
-        flat = windows.reshape(batch * steps, obs)
-        projected = (flat @ enc.w_ih.T + (enc.b_ih + enc.b_hh)).reshape(batch, steps, -1)
-        enc_out, enc_saved = _run_lstm([projected[:, t] for t in range(steps)], enc, batch)
-        code = enc_out[-1]
-        dec_in = code @ dec.w_ih.T + (dec.b_ih + dec.b_hh)  # the same input at every step: projected once
-        dec_out, dec_saved = _run_lstm([dec_in] * steps, dec, batch)
-        states = np.stack(dec_out, axis=1).reshape(batch * steps, dec.hidden)
-        error = states @ self.out_w.T
-        error += self.out_b
-        error -= targets.reshape(batch * steps, obs)
-        loss = float(np.mean(error * error, dtype=np.float64))
-
-        d_out = error * np.float32(2.0 / error.size)
-        np.matmul(d_out.T, states, out=self._gradient(m.output.weight))
-        np.sum(d_out, axis=0, out=self._gradient(m.output.bias))
-        d_states = (d_out @ self.out_w).reshape(batch, steps, dec.hidden)
-        dec_gates, dec_dw_hh = _backward_lstm([d_states[:, t] for t in range(steps)], dec_saved, dec, None)
-        d_dec_in = np.sum(dec_gates, axis=0)
-        enc_gates, enc_dw_hh = _backward_lstm([None] * steps, enc_saved, enc, d_dec_in @ dec.w_ih)
-        d_projected = np.stack(enc_gates, axis=1).reshape(batch * steps, -1)
-        np.matmul(d_projected.T, flat, out=self._gradient(m.encoder.weight_ih_l0))
-        self._gradient(m.encoder.weight_hh_l0)[...] = enc_dw_hh
-        np.sum(d_projected, axis=0, out=self._gradient(m.encoder.bias_ih_l0))
-        self._gradient(m.encoder.bias_hh_l0)[...] = self._gradient(m.encoder.bias_ih_l0)
-        np.matmul(d_dec_in.T, code, out=self._gradient(m.decoder.weight_ih_l0))
-        self._gradient(m.decoder.weight_hh_l0)[...] = dec_dw_hh
-        np.sum(d_dec_in, axis=0, out=self._gradient(m.decoder.bias_ih_l0))
-        self._gradient(m.decoder.bias_hh_l0)[...] = self._gradient(m.decoder.bias_ih_l0)
-        return loss
-
-    def __call__(self, windows: np.ndarray, targets: np.ndarray) -> float:
-        """One update on a minibatch (B, window, obs) float32; returns its loss before the step."""
-        loss = self._backward_into_grads(windows, targets)
+    def step(self) -> None:
+        """One Adam step from the gradients in `grads`."""
         beta1, beta2 = self.group["betas"]
-        self.step += 1
-        grad, m, v = self.grads, self.exp_avg, self.exp_avg_sq
-        scratch = grad - m
+        self.step_count += 1
+        grad, m, v, scratch = self.grads, self.exp_avg, self.exp_avg_sq, self._scratch
+        np.subtract(grad, m, out=scratch)
         scratch *= np.float32(1.0 - beta1)
         m += scratch  # torch: exp_avg.lerp_(grad, 1 - beta1)
         v *= np.float32(beta2)
@@ -203,9 +96,198 @@ class SequenceUpdate:
         scratch *= np.float32(1.0 - beta2)
         v += scratch
         np.sqrt(v, out=scratch)
-        scratch /= np.float32(math.sqrt(1.0 - beta2**self.step))
+        scratch /= np.float32(math.sqrt(1.0 - beta2**self.step_count))
         scratch += np.float32(self.group["eps"])
         np.divide(m, scratch, out=scratch)
-        scratch *= np.float32(self.group["lr"] / (1.0 - beta1**self.step))
+        scratch *= np.float32(self.group["lr"] / (1.0 - beta1**self.step_count))
         self.values -= scratch
+
+
+class _LSTMWeights:
+    """numpy views of one nn.LSTM layer's weights (gates i, f, g, o along the 4H axis)."""
+
+    def __init__(self, lstm: nn.LSTM) -> None:
+        self.w_ih = lstm.weight_ih_l0.detach().numpy()  # (4H, in)
+        self.w_hh = lstm.weight_hh_l0.detach().numpy()  # (4H, H)
+        self.b_ih = lstm.bias_ih_l0.detach().numpy()
+        self.b_hh = lstm.bias_hh_l0.detach().numpy()
+        self.hidden = self.w_hh.shape[1]
+
+
+class _Recurrence:
+    """One LSTM from a zero state over `steps` steps at one batch size, forward and backward, in
+    buffers kept from update to update. The hidden states are stored batch-major, (B, steps, H),
+    so the decoder's are the output layer's rows as they are; the gate gradients batch-major or
+    time-major, as their consumer reads them (the encoder's: a gemm over (B*steps) rows; the
+    decoder's: a sum over the steps)."""
+
+    def __init__(self, w: _LSTMWeights, steps: int, batch: int, gates_batch_major: bool) -> None:
+        hidden = w.hidden
+        self.w, self.steps = w, steps
+        self.act = np.empty((steps, batch, 4 * hidden), np.float32)  # sigmoid(i, f, o), tanh(g)
+        self.deriv = np.empty_like(self.act)  # each gate's activation derivative
+        self.c = np.zeros((steps + 1, batch, hidden), np.float32)  # c[t + 1]: the cell after step t
+        self.tc = np.empty((steps, batch, hidden), np.float32)
+        self.h = np.empty((batch, steps, hidden), np.float32)
+        self.gc_i = np.empty((steps, batch, 3, hidden), np.float32)  # g, c_prev, i: dc's factors
+        self.dtanh_o = np.empty((steps, batch, hidden), np.float32)  # (1 - tanh(c)^2) o
+        if gates_batch_major:
+            self.dgates = np.empty((batch, steps, 4 * hidden), np.float32)
+            self.dgate = [self.dgates[:, t] for t in range(steps)]
+        else:
+            self.dgates = np.empty((steps, batch, 4 * hidden), np.float32)
+            self.dgate = list(self.dgates)
+        self._gates = np.empty((batch, 4 * hidden), np.float32)
+        self._ig = np.empty((batch, hidden), np.float32)
+        self._dh = np.empty((batch, hidden), np.float32)
+        self._dh_next = np.empty((batch, hidden), np.float32)
+        self._dc = np.empty((batch, hidden), np.float32)
+        self._dc_next = np.empty((batch, hidden), np.float32)
+        self._dw = np.empty_like(w.w_hh)
+
+    def forward(self, projected: list[np.ndarray]) -> None:
+        """projected[t] = x_t W_ih^T + b; the hidden states land in self.h."""
+        w, hidden, act = self.w, self.w.hidden, self.act
+        g_part = slice(2 * hidden, 3 * hidden)
+        for t, pre in enumerate(projected):
+            if t == 0:
+                gates = pre
+            else:
+                gates = np.matmul(self.h[:, t - 1], w.w_hh.T, out=self._gates)
+                gates += pre
+            a = act[t]
+            np.negative(gates, out=a)  # sigmoid(x) = 1 / (1 + exp(-x))
+            np.exp(a, out=a)
+            a += 1.0
+            np.reciprocal(a, out=a)
+            np.tanh(gates[:, g_part], out=a[:, g_part])
+            i, f, g, o = (a[:, k * hidden : (k + 1) * hidden] for k in range(4))
+            c = self.c[t + 1]
+            np.multiply(f, self.c[t], out=c)
+            np.multiply(i, g, out=self._ig)
+            c += self._ig
+            np.tanh(c, out=self.tc[t])
+            np.multiply(o, self.tc[t], out=self.h[:, t])
+        deriv, g_act, g_deriv = self.deriv, act[..., g_part], self.deriv[..., g_part]
+        np.subtract(1.0, act, out=deriv)
+        deriv *= act  # sigmoid' = s (1 - s) ...
+        np.multiply(g_act, g_act, out=g_deriv)
+        np.subtract(1.0, g_deriv, out=g_deriv)  # ... and tanh' = 1 - g^2
+        self.gc_i[:, :, 0] = g_act
+        self.gc_i[:, :, 1] = self.c[:-1]
+        self.gc_i[:, :, 2] = act[..., :hidden]
+        np.multiply(self.tc, self.tc, out=self.dtanh_o)
+        np.subtract(1.0, self.dtanh_o, out=self.dtanh_o)
+        self.dtanh_o *= act[..., 3 * hidden :]
+
+    def backward(self, dh_out: list[np.ndarray] | None, dh_last: np.ndarray | None, dw_hh: np.ndarray) -> None:
+        """BPTT: the gradients of the gate pre-activations at every step into self.dgate, and of
+        W_hh into dw_hh, given the loss's gradient with respect to each step's output (None:
+        none) and to the last state."""
+        w, hidden = self.w, self.w.hidden
+        dh_next, have_dc_next = dh_last, False
+        dw_hh.fill(0.0)
+        for t in reversed(range(self.steps)):
+            a = self.act[t]
+            if dh_out is None:
+                dh = dh_next
+            elif dh_next is None:
+                dh = dh_out[t]
+            else:
+                dh = np.add(dh_out[t], dh_next, out=self._dh)
+            dc = np.multiply(self.dtanh_o[t], dh, out=self._dc)
+            if have_dc_next:
+                dc += self._dc_next
+            d = self.dgate[t]
+            np.multiply(dc[:, None, :], self.gc_i[t], out=d[:, : 3 * hidden].reshape(-1, 3, hidden))
+            np.multiply(dh, self.tc[t], out=d[:, 3 * hidden :])
+            d *= self.deriv[t]
+            np.multiply(dc, a[:, hidden : 2 * hidden], out=self._dc_next)
+            have_dc_next = True
+            if t > 0:  # the first step starts from h = 0: no recurrent product, no gradient through it
+                np.matmul(d.T, self.h[:, t - 1], out=self._dw)
+                dw_hh += self._dw
+                dh_next = np.matmul(d, w.w_hh, out=self._dh_next)
+            else:
+                dh_next = None
+
+
+class _Workspace:
+    """The buffers of one batch size (an epoch's last minibatch is smaller)."""
+
+    def __init__(self, encoder: _LSTMWeights, decoder: _LSTMWeights, batch: int, steps: int, obs: int) -> None:
+        hidden = encoder.hidden
+        self.encoder = _Recurrence(encoder, steps, batch, gates_batch_major=True)
+        self.decoder = _Recurrence(decoder, steps, batch, gates_batch_major=False)
+        self.projected = np.empty((batch, steps, 4 * hidden), np.float32)
+        self.dec_in = np.empty((batch, 4 * hidden), np.float32)
+        self.error = np.empty((batch * steps, obs), np.float32)
+        self.squared = np.empty_like(self.error)
+        self.d_states = np.empty((batch, steps, hidden), np.float32)
+        self.d_dec_in = np.empty((batch, 4 * hidden), np.float32)
+        self.d_code = np.empty((batch, hidden), np.float32)
+        self.enc_bias = np.empty(4 * hidden, np.float32)
+        self.dec_bias = np.empty(4 * hidden, np.float32)
+
+
+class SequenceUpdate:
+    """Minibatch updates of a SequenceToSequence model with its torch Adam optimiser, in numpy."""
+
+    def __init__(self, model: SequenceToSequence, optimizer: torch.optim.Adam) -> None:
+        self.model = model
+        self.adam = FlatAdam(model, optimizer)
+        self.encoder = _LSTMWeights(model.encoder)
+        self.decoder = _LSTMWeights(model.decoder)
+        self.out_w = model.output.weight.detach().numpy()  # (obs, H)
+        self.out_b = model.output.bias.detach().numpy()
+        self._workspaces: dict[tuple[int, int, int], _Workspace] = {}
+
+    def sync(self) -> None:
+        """Write Adam's step count into the torch optimiser's state (before it is saved)."""
+        self.adam.sync()
+
+    def _backward_into_grads(self, windows: np.ndarray, targets: np.ndarray) -> float:
+        batch, steps, obs = windows.shape
+        key = (batch, steps, obs)
+        if key not in self._workspaces:
+            self._workspaces[key] = _Workspace(self.encoder, self.decoder, batch, steps, obs)
+        ws = self._workspaces[key]
+        enc, dec, m, grad = self.encoder, self.decoder, self.model, self.adam.gradient
+        flat = windows.reshape(batch * steps, obs)
+        projected = ws.projected
+        np.matmul(flat, enc.w_ih.T, out=projected.reshape(batch * steps, -1))
+        projected += np.add(enc.b_ih, enc.b_hh, out=ws.enc_bias)
+        ws.encoder.forward([projected[:, t] for t in range(steps)])
+        code = ws.encoder.h[:, -1]
+        dec_in = np.matmul(code, dec.w_ih.T, out=ws.dec_in)  # the same input at every step: projected once
+        dec_in += np.add(dec.b_ih, dec.b_hh, out=ws.dec_bias)
+        ws.decoder.forward([dec_in] * steps)
+        states = ws.decoder.h.reshape(batch * steps, dec.hidden)
+        error = np.matmul(states, self.out_w.T, out=ws.error)
+        error += self.out_b
+        error -= targets.reshape(batch * steps, obs)
+        loss = float(np.mean(np.multiply(error, error, out=ws.squared), dtype=np.float64))
+
+        d_out = error
+        d_out *= np.float32(2.0 / error.size)
+        np.matmul(d_out.T, states, out=grad(m.output.weight))
+        np.sum(d_out, axis=0, out=grad(m.output.bias))
+        d_states = ws.d_states
+        np.matmul(d_out, self.out_w, out=d_states.reshape(batch * steps, dec.hidden))
+        ws.decoder.backward([d_states[:, t] for t in range(steps)], None, grad(m.decoder.weight_hh_l0))
+        d_dec_in = np.sum(ws.decoder.dgates, axis=0, out=ws.d_dec_in)
+        ws.encoder.backward(None, np.matmul(d_dec_in, dec.w_ih, out=ws.d_code), grad(m.encoder.weight_hh_l0))
+        d_projected = ws.encoder.dgates.reshape(batch * steps, -1)
+        np.matmul(d_projected.T, flat, out=grad(m.encoder.weight_ih_l0))
+        np.sum(d_projected, axis=0, out=grad(m.encoder.bias_ih_l0))
+        grad(m.encoder.bias_hh_l0)[...] = grad(m.encoder.bias_ih_l0)
+        np.matmul(d_dec_in.T, code, out=grad(m.decoder.weight_ih_l0))
+        np.sum(d_dec_in, axis=0, out=grad(m.decoder.bias_ih_l0))
+        grad(m.decoder.bias_hh_l0)[...] = grad(m.decoder.bias_ih_l0)
+        return loss
+
+    def __call__(self, windows: np.ndarray, targets: np.ndarray) -> float:
+        """One update on a minibatch (B, window, obs) float32; returns its loss before the step."""
+        loss = self._backward_into_grads(windows, targets)
+        self.adam.step()
         return loss

@@ -279,30 +279,50 @@ def test_conditions_parse_once_and_every_kind_has_an_extractor_and_a_kernel():
     assert sorted(EXTRACTORS) == sorted(extractor_kinds) == sorted(KERNELS)
 
 
-@pytest.mark.parametrize("kind", ["StS", "FStS"])
-def test_numpy_updates_follow_the_torch_reference_over_hundreds_of_updates(kind):
-    """features.training = numpy (the default) against torch autograd and Adam: the same
-    minibatches, losses and weights within float32 rounding after 300 updates, across two
-    training phases (the second resumes Adam's moments and step count)."""
+def _trained_twice(kind, training, buffer, **settings):
+    """300 updates in two training phases (the second resumes Adam's moments and step count),
+    with the loss of every epoch."""
+    ex = extractor(kind, training=training, **settings)
+    seen = []
+    rng = np.random.default_rng(5)
+    ex.fit(buffer, epochs=100, max_updates=200, rng=rng, on_epoch=lambda e, u, loss: seen.append(loss))
+    ex.fit(buffer, epochs=100, max_updates=100, rng=rng, on_epoch=lambda e, u, loss: seen.append(loss))
+    return ex, seen
+
+
+@pytest.mark.parametrize(
+    ("kind", "training", "batch_size"),
+    [("StS", "numpy", 50), ("FStS", "numpy", 50), ("AE-FM", "numpy-aefm", 50), ("AE-FM", "numpy-aefm", 250)],
+)
+def test_numpy_updates_follow_the_torch_reference_over_hundreds_of_updates(kind, training, batch_size):
+    """The numpy updates against torch autograd and Adam: the same minibatches, losses and
+    weights within float32 rounding after 300 updates. AE-FM's chunks are uneven (60-step
+    episodes in 50-step chunks), so its mask is exercised too; at batch_size 250 an update has 5
+    chunks, and an epoch's last one fewer."""
     buffer = filled_buffer(oscillator_episodes(12, 60, seed=0))
-    losses = {}
-    trained = {}
-    for training in ("numpy", "torch"):
-        ex = extractor(kind, training=training)
-        seen = []
-        rng = np.random.default_rng(5)
-        ex.fit(buffer, epochs=20, max_updates=200, rng=rng, on_epoch=lambda e, u, loss: seen.append(loss))
-        ex.fit(buffer, epochs=10, max_updates=100, rng=rng, on_epoch=lambda e, u, loss: seen.append(loss))
-        losses[training], trained[training] = seen, ex
-    assert len(losses["numpy"]) == len(losses["torch"]) > 5
-    np.testing.assert_allclose(losses["numpy"], losses["torch"], rtol=1e-5)
-    numpy_state, torch_state = trained["numpy"].state_dict(), trained["torch"].state_dict()
-    assert numpy_state.keys() == torch_state.keys()
-    for key in numpy_state:
-        np.testing.assert_allclose(numpy_state[key], torch_state[key], rtol=1e-4, atol=2e-6, err_msg=key)
-    assert float(numpy_state["adam.0.step"]) == 300.0
-    weights = trained["numpy"].export().arrays
-    np.testing.assert_allclose(weights["enc_w"], trained["torch"].export().arrays["enc_w"], rtol=1e-4, atol=2e-6)
+    (fast, fast_losses), (reference, reference_losses) = (
+        _trained_twice(kind, t, buffer, batch_size=batch_size) for t in (training, "torch")
+    )
+    assert len(fast_losses) == len(reference_losses) > 5
+    np.testing.assert_allclose(fast_losses, reference_losses, rtol=1e-5)
+    fast_state, reference_state = fast.state_dict(), reference.state_dict()
+    assert fast_state.keys() == reference_state.keys()
+    for key in fast_state:
+        np.testing.assert_allclose(fast_state[key], reference_state[key], rtol=1e-4, atol=2e-6, err_msg=key)
+    assert float(fast_state["adam.0.step"]) == 300.0
+    for key, value in fast.export().arrays.items():
+        np.testing.assert_allclose(value, reference.export().arrays[key], rtol=1e-4, atol=2e-6, err_msg=key)
+
+
+@pytest.mark.parametrize(("kind", "training", "same_as"), [("AE-FM", "numpy", "torch"), ("StS", "numpy-aefm", "numpy")])
+def test_a_training_value_keeps_the_numbers_it_had(kind, training, same_as):
+    """A config.toml computes what it computed when it was written: "numpy" still trains AE-FM
+    with torch, and "numpy-aefm" trains StS as "numpy" does, bit for bit."""
+    buffer = filled_buffer(oscillator_episodes(4, 60, seed=0))
+    (a, a_losses), (b, b_losses) = (_trained_twice(kind, t, buffer) for t in (training, same_as))
+    assert a_losses == b_losses
+    for key, value in a.state_dict().items():
+        np.testing.assert_array_equal(value, b.state_dict()[key], err_msg=key)
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")

@@ -232,10 +232,11 @@ class FeaturesSection(_Section):
     pretrain_max_updates: int | None = Field(None, ge=1, description="cap on pre-training's minibatch updates")
     continual_max_updates: int | None = Field(None, ge=1, description="cap on each generation's minibatch updates (*)")
     device: str = "cpu"
-    training: Literal["numpy", "torch"] = Field(
+    training: Literal["numpy", "numpy-aefm", "torch"] = Field(
         "numpy",
-        description="StS and FStS on the CPU: minibatch updates written out in numpy (faster; equal to torch within "
-        "float32 rounding) or torch autograd and Adam (the reference); other extractors and CUDA always use torch",
+        description="on the CPU, minibatch updates written out in numpy (faster; equal to torch within float32 "
+        "rounding) for StS and FStS (numpy), for StS, FStS and AE-FM (numpy-aefm), or torch autograd and Adam for all "
+        "(torch, the reference); AE and CUDA always use torch",
     )
     threads: int = Field(
         1, ge=1, description="torch and numpy BLAS threads of the main process (process-wide); the numbers depend on it"

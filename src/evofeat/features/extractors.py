@@ -17,11 +17,16 @@ from torch import nn
 
 from evofeat.config import FeaturesSection
 from evofeat.features.buffer import EpisodeBuffer
+from evofeat.features.forward_model_update import ForwardModelUpdate
 from evofeat.features.models import AutoEncoder, AutoEncoderForwardModel, SequenceToSequence
 from evofeat.features.sequence_update import SequenceUpdate
 from evofeat.nets.feature_kernels import ExtractorWeights
 
 EpochCallback = Callable[[int, int, float], None]
+NUMPY_TRAINING = {"torch": (), "numpy": ("StS", "FStS"), "numpy-aefm": ("StS", "FStS", "AE-FM")}
+"""The extractors each features.training value trains with an update written out in numpy (on
+the CPU). A value never gains an extractor: a config.toml must compute what it computed when it
+was written, and a numpy update equals torch's only within float32 rounding."""
 STD_FLOOR = 1e-2  # a sensor constant in random data (a foot never touching) must not blow up later
 EVAL_CHUNK = 4096
 
@@ -78,10 +83,13 @@ class Extractor:
     def _minibatch(self) -> int:
         return self.settings.batch_size
 
-    def _numpy_update(self) -> SequenceUpdate | None:
-        """An update written out in numpy for this model, where there is one (features.training
-        = "numpy" on the CPU); None: torch autograd and Adam."""
+    def _numpy_update(self) -> SequenceUpdate | ForwardModelUpdate | None:
+        """An update written out in numpy for this model, where `features.training` asks for one
+        on the CPU (NUMPY_TRAINING); None: torch autograd and Adam."""
         return None
+
+    def _numpy_training(self) -> bool:
+        return self.kind in NUMPY_TRAINING[self.settings.training] and self.device.type == "cpu"
 
     # -- shared ---------------------------------------------------------------------------------
 
@@ -258,6 +266,9 @@ class AEFMExtractor(Extractor):
         recon, pred = self.model.losses(obs, actions, next_obs, mask)
         return recon + pred
 
+    def _numpy_update(self) -> ForwardModelUpdate | None:
+        return ForwardModelUpdate(self.model, self.optimizer) if self._numpy_training() else None
+
 
 class SequenceExtractor(Extractor):
     """StS (shift 0) reconstructs the window; FStS (shift 1) outputs the last 4 and the next one."""
@@ -278,9 +289,7 @@ class SequenceExtractor(Extractor):
         return {**self.model.export(), "window": np.array(self.settings.window)}
 
     def _numpy_update(self) -> SequenceUpdate | None:
-        if self.settings.training == "numpy" and self.device.type == "cpu":
-            return SequenceUpdate(self.model, self.optimizer)
-        return None
+        return SequenceUpdate(self.model, self.optimizer) if self._numpy_training() else None
 
 
 class StSExtractor(SequenceExtractor):

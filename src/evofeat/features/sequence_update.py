@@ -48,10 +48,10 @@ class FlatAdam:
         self.values, self.grads = np.empty(total, np.float32), np.zeros(total, np.float32)
         self.exp_avg, self.exp_avg_sq = np.zeros(total, np.float32), np.zeros(total, np.float32)
         self._scratch = np.empty(total, np.float32)
-        self._grad_of: dict[int, np.ndarray] = {}
+        self.grad: dict[str, np.ndarray] = {}  # each parameter's part of `grads`, in its shape, by name
         steps = set()
         offset = 0
-        for p in params:
+        for name, p in model.named_parameters():
             n, shape = p.numel(), tuple(p.shape)
             part = slice(offset, offset + n)
             self.values[part] = p.detach().numpy().ravel()
@@ -66,7 +66,7 @@ class FlatAdam:
             state["exp_avg"] = torch.from_numpy(self.exp_avg[part]).view(shape)
             state["exp_avg_sq"] = torch.from_numpy(self.exp_avg_sq[part]).view(shape)
             state["step"] = torch.tensor(0.0)
-            self._grad_of[id(p)] = self.grads[part].reshape(shape)
+            self.grad[name] = self.grads[part].reshape(shape)
             offset += n
         if len(steps) != 1:
             raise ValueError(f"Adam's parameters have different step counts: {sorted(steps)}")
@@ -78,10 +78,6 @@ class FlatAdam:
         """Write Adam's step count into the torch optimiser's state (before it is saved)."""
         for state in self._states:
             state["step"].fill_(float(self.step_count))
-
-    def gradient(self, param: nn.Parameter) -> np.ndarray:
-        """The part of the flat gradient buffer that is `param`'s, in its shape."""
-        return self._grad_of[id(param)]
 
     def step(self) -> None:
         """One Adam step from the gradients in `grads`."""
@@ -234,7 +230,6 @@ class SequenceUpdate:
     """Minibatch updates of a SequenceToSequence model with its torch Adam optimiser, in numpy."""
 
     def __init__(self, model: SequenceToSequence, optimizer: torch.optim.Adam) -> None:
-        self.model = model
         self.adam = FlatAdam(model, optimizer)
         self.encoder = _LSTMWeights(model.encoder)
         self.decoder = _LSTMWeights(model.decoder)
@@ -252,7 +247,7 @@ class SequenceUpdate:
         if key not in self._workspaces:
             self._workspaces[key] = _Workspace(self.encoder, self.decoder, batch, steps, obs)
         ws = self._workspaces[key]
-        enc, dec, m, grad = self.encoder, self.decoder, self.model, self.adam.gradient
+        enc, dec, grad = self.encoder, self.decoder, self.adam.grad
         flat = windows.reshape(batch * steps, obs)
         projected = ws.projected
         np.matmul(flat, enc.w_ih.T, out=projected.reshape(batch * steps, -1))
@@ -270,20 +265,20 @@ class SequenceUpdate:
 
         d_out = error
         d_out *= np.float32(2.0 / error.size)
-        np.matmul(d_out.T, states, out=grad(m.output.weight))
-        np.sum(d_out, axis=0, out=grad(m.output.bias))
+        np.matmul(d_out.T, states, out=grad["output.weight"])
+        np.sum(d_out, axis=0, out=grad["output.bias"])
         d_states = ws.d_states
         np.matmul(d_out, self.out_w, out=d_states.reshape(batch * steps, dec.hidden))
-        ws.decoder.backward([d_states[:, t] for t in range(steps)], None, grad(m.decoder.weight_hh_l0))
+        ws.decoder.backward([d_states[:, t] for t in range(steps)], None, grad["decoder.weight_hh_l0"])
         d_dec_in = np.sum(ws.decoder.dgates, axis=0, out=ws.d_dec_in)
-        ws.encoder.backward(None, np.matmul(d_dec_in, dec.w_ih, out=ws.d_code), grad(m.encoder.weight_hh_l0))
+        ws.encoder.backward(None, np.matmul(d_dec_in, dec.w_ih, out=ws.d_code), grad["encoder.weight_hh_l0"])
         d_projected = ws.encoder.dgates.reshape(batch * steps, -1)
-        np.matmul(d_projected.T, flat, out=grad(m.encoder.weight_ih_l0))
-        np.sum(d_projected, axis=0, out=grad(m.encoder.bias_ih_l0))
-        grad(m.encoder.bias_hh_l0)[...] = grad(m.encoder.bias_ih_l0)
-        np.matmul(d_dec_in.T, code, out=grad(m.decoder.weight_ih_l0))
-        np.sum(d_dec_in, axis=0, out=grad(m.decoder.bias_ih_l0))
-        grad(m.decoder.bias_hh_l0)[...] = grad(m.decoder.bias_ih_l0)
+        np.matmul(d_projected.T, flat, out=grad["encoder.weight_ih_l0"])
+        np.sum(d_projected, axis=0, out=grad["encoder.bias_ih_l0"])
+        grad["encoder.bias_hh_l0"][...] = grad["encoder.bias_ih_l0"]
+        np.matmul(d_dec_in.T, code, out=grad["decoder.weight_ih_l0"])
+        np.sum(d_dec_in, axis=0, out=grad["decoder.bias_ih_l0"])
+        grad["decoder.bias_hh_l0"][...] = grad["decoder.bias_ih_l0"]
         return loss
 
     def __call__(self, windows: np.ndarray, targets: np.ndarray) -> float:

@@ -145,7 +145,9 @@ class ForwardModelUpdate:
         self._backward_through_time(ws)
         return loss
 
-    def _autoencoder(self, ws: _Workspace, obs: np.ndarray, next_obs: np.ndarray, weight: np.ndarray):
+    def _autoencoder(
+        self, ws: _Workspace, obs: np.ndarray, next_obs: np.ndarray, weight: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, float]:
         """The AE's forward and backward over rows (n, t); returns the codes of o_t and of the
         targets o_{t+1} (one gemm codes both) and the reconstruction loss."""
         grad, rows, n_obs = self.adam.grad, weight.size, obs.shape[2]

@@ -65,6 +65,7 @@ class Estimate:
 
 def estimate(config: Config, calibration_s: float = CALIBRATION_S) -> Estimate:
     """Measure and extrapolate (see the module docstring); nothing is written."""
+    from evofeat.training.centroid import CentroidSampler
     from evofeat.training.preflight import evaluator_spec
     from evofeat.training.trainer import Trainer
 
@@ -90,7 +91,8 @@ def estimate(config: Config, calibration_s: float = CALIBRATION_S) -> Estimate:
             continual = _capped(f.continual_epochs * per_epoch, f.continual_max_updates) if features.continual else 0
             ms_update = _ms_per_update(features, calibration_s)
             needed = round(f.replace_fraction * dataset_steps)
-            centroid = features.centroid_batch(trainer.es.center, (None, None), 1, 0, 0, MEASURED_EPISODES)
+            sampler = CentroidSampler(features, f.segment_steps, c.run.seed, backend=None)
+            centroid = sampler.batch(trainer.es.center, (None, None), 1, 0, 0, MEASURED_EPISODES)
         else:
             seeds = episode_seeds(c.run.seed, Purpose.ES_EPISODES, 1, MEASURED_EPISODES)
             centroid = EpisodeBatch(np.broadcast_to(trainer.es.center, (len(seeds), trainer.es.center.size)), seeds)

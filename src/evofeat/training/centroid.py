@@ -23,7 +23,8 @@ Request = tuple[int, int, int]  # episodes start..stop of a round: (round, start
 class CentroidSampler:
     """Plans, runs and cuts a generation's centroid episodes into segments."""
 
-    def __init__(self, features: FeaturePhase, segment_steps: int, seed: int, backend: Backend) -> None:
+    def __init__(self, features: FeaturePhase, segment_steps: int, seed: int, backend: Backend | None) -> None:
+        """`backend`: where further rounds run (None: a sampler that only makes batches)."""
         self.features = features
         self.segment_steps = segment_steps
         self.seed = seed

@@ -134,3 +134,16 @@ def test_training_on_the_lean_walker_gives_the_reference_run(tmp_path, tiny_conf
     lean, ref = metrics_rows("walker2d"), metrics_rows("walker2d-ref")
     assert len(lean) >= 3
     assert lean == ref
+
+
+def test_numpy_sum_is_numpys_pairwise_sum_bit_for_bit():
+    from evofeat.envs.lean_walkers import numpy_sum
+
+    rng = np.random.default_rng(0)
+    for n in (8, 9, 15, 16, 17, 31, 64, 127, 128):
+        for _ in range(200):
+            values = rng.normal(size=n) * 10.0 ** rng.uniform(-6, 6, size=n)
+            assert numpy_sum(values.tolist()) == float(np.add.reduce(values)), n
+    assert str(numpy_sum([-0.0] * 17)) == str(float(np.add.reduce(np.full(17, -0.0))))
+    with pytest.raises(ValueError):
+        numpy_sum([1.0] * 7)

@@ -6,7 +6,7 @@ numpy arrays per value.
 These environments build the same world (same MJCF, flags, floor, physics settings, load order)
 and compute the same observation, reward and termination with the same floating-point operations,
 but read the state with three batched queries per step (joints, links, robot-floor contacts) into
-preallocated arrays. For the same seed and actions an episode is the reference's, bit for bit
+preallocated arrays, and restart the robot between episodes without loading it again. For the same seed and actions an episode is the reference's, bit for bit
 (tests/test_lean_walkers.py), so the two are interchangeable in a run.
 
 Quirks of the reference reproduced on purpose, so that numbers match (DESIGN §6):
@@ -36,6 +36,8 @@ from evofeat.envs.shared import (
     RELOADS_PER_WORLD,
     RENDER_SIZE,
     WALKER_MIN_TORSO_Z,
+    movable_joints,
+    restart_body,
 )
 
 with c_output_silenced():  # pybullet prints its build time when imported
@@ -61,10 +63,27 @@ JOINT_LIMIT_FRACTION_F32 = float(np.float32(JOINT_LIMIT_FRACTION))  # as numpy c
 OBS_CLIP = 5.0
 SPEED_SCALE = 0.3
 JOINT_SPEED_SCALE = 0.1
+PAIRWISE_BLOCK, PAIRWISE_MAX = 8, 128  # numpy's pairwise sum: its unrolling, and its block
 # The reference's joint-name conventions in MJCF files converted by pybullet.
 PASSIVE_PREFIX, FIXED_PREFIX = "ignore", "jointfix"
 
 
+def numpy_sum(values: list[float]) -> float:
+    """`np.add.reduce` of 8 to 128 float64 values, bit for bit, in Python floats.
+
+    numpy sums pairwise: eight running sums over blocks of eight, added as a tree, then the rest
+    one by one, onto its identity 0.0. After a pybullet step has emptied the CPU caches one numpy
+    call costs more than these twenty additions (tests/test_lean_walkers.py checks the bits)."""
+    if not PAIRWISE_BLOCK <= len(values) <= PAIRWISE_MAX:
+        raise ValueError(f"numpy_sum takes {PAIRWISE_BLOCK} to {PAIRWISE_MAX} values, got {len(values)}")
+    sums = values[:PAIRWISE_BLOCK]
+    stop = len(values) - len(values) % PAIRWISE_BLOCK
+    for start in range(PAIRWISE_BLOCK, stop, PAIRWISE_BLOCK):
+        sums = [s + v for s, v in zip(sums, values[start : start + PAIRWISE_BLOCK])]
+    total = ((sums[0] + sums[1]) + (sums[2] + sums[3])) + ((sums[4] + sums[5]) + (sums[6] + sums[7]))
+    for v in values[stop:]:
+        total += v
+    return 0.0 + total
 
 
 @dataclass(frozen=True)
@@ -187,19 +206,18 @@ def index_robot(client: int, robot: int, model: RobotModel) -> RobotIndex:
 
 
 class LeanWalkerBase(gymnasium.Env):
-    """One pybullet client per instance; each episode starts with a freshly loaded robot.
+    """One pybullet client per instance; each episode starts on a robot in the state of a new one.
 
     pybullet's restoreState puts back poses and speeds but keeps the contact manifolds (with their
-    warm-start impulses) and the broadphase's pairs and cursors of the episode before, so an
-    episode run after another one differs in the last bits, then in its return, from the same
-    episode on a new environment (the reference has this flaw). Which episodes an environment ran
-    before depends on how a generation was split among workers, so a reset after any step removes
-    the robot, and with it every manifold and pair it was in, and loads it again: the static floor
-    keeps nothing of the episode, and an episode depends on its seed and actions alone
-    (tests/test_episode_history.py). Rebuilding the whole world, floor included, gives the same
-    episodes, but emptying pybullet's world alone costs about as much as loading the robot; it is
-    done every RELOADS_PER_WORLD resets, to give back what pybullet keeps of removed bodies.
-    `evofeat_fresh_reset` tells the evaluator that reset guarantees this.
+    warm-start impulses) and the broadphase's pairs of the episode before, so an episode run after
+    another one differs in the last bits, then in its return, from the same episode on a new
+    environment (the reference has this flaw). Which episodes an environment ran before depends
+    on how a generation was split among workers, so a reset after any step restarts the robot
+    (`shared.restart_body`): poses and speeds as loaded, and every manifold and pair it was in
+    dropped. The static floor keeps nothing of the episode, and an episode depends on its seed and
+    actions alone (tests/test_episode_history.py). Every RELOADS_PER_WORLD restarts the whole
+    world is built again, which gives the same episodes. `evofeat_fresh_reset` tells the
+    evaluator that reset guarantees this.
 
     Subclasses set MODEL and define `_outcome` (reward, termination and info of a step). After a
     reset or step, `torso_z`, `torso_rpy`, `mean_xy` and `contacts` describe the current state.
@@ -215,19 +233,18 @@ class LeanWalkerBase(gymnasium.Env):
         self.render_mode = render_mode
         self._client = connect()
         self._load_world()
-        self._index = index_robot(self._client, self._robot, self.MODEL)
-        n_joints, n_feet = len(self._index.joints), len(self._index.feet)
+        index = self._index = index_robot(self._client, self._robot, self.MODEL)
+        self._movable = movable_joints(self._client, self._robot)
+        n_joints, n_feet = len(index.joints), len(index.feet)
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (n_joints,), np.float32)
         obs_dim = 8 + 2 * n_joints + n_feet
         self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
         self._joint_positions = slice(8, 8 + 2 * n_joints, 2)
-        # x and y of the parts in the reference's order, then the floor's, which never moves
-        floor_x, floor_y, _ = pb.getBasePositionAndOrientation(self._floor, physicsClientId=self._client)[0]
-        self._parts_x = np.append(np.zeros(len(self._index.part_links)), floor_x)
-        self._parts_y = np.append(np.zeros(len(self._index.part_links)), floor_y)
+        # the floor is one more part, after the robot's, which never moves
+        self._floor_xy = pb.getBasePositionAndOrientation(self._floor, physicsClientId=self._client)[0][:2]
         self._rotation = np.eye(3)  # rotation by -yaw, filled in place
         self._to_target = np.zeros(2)
-        self._obs = np.zeros(self.observation_space.shape, np.float32)
+        self._finite = True  # whether the observation has no NaN
         self._contacts = [0.0] * n_feet
         self._initial_z: float | None = None
         self._target_distance = 0.0
@@ -235,7 +252,6 @@ class LeanWalkerBase(gymnasium.Env):
         self.torso_z = 0.0
         self.torso_rpy = (0.0, 0.0, 0.0)
         self.mean_xy = (0.0, 0.0)
-        self.joints_at_limit = 0
 
     def _load_world(self) -> None:
         """Floor and robot into the empty world, in the reference's order (the floor is body 0, the
@@ -243,7 +259,7 @@ class LeanWalkerBase(gymnasium.Env):
         self._floor = load_floor(self._client)
         self._robot = load_robot(self._client, self.MODEL)
         self._stepped = False
-        self._reloads = 0  # of the robot in this world
+        self._restarts = 0  # of the robot in this world
 
     def render(self) -> np.ndarray | None:
         """A side view following the robot, drawn by pybullet's TinyRenderer (no display needed)."""
@@ -266,17 +282,16 @@ class LeanWalkerBase(gymnasium.Env):
         return np.array(self._contacts, np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        """Load the robot again if it has been stepped (a new robot is in the state the reference
-        restores), then set the joint positions drawn with the reference's np_random calls."""
+        """Put the robot back as loaded if it has been stepped (see the class docstring), then set
+        the joint positions drawn with the reference's np_random calls."""
         super().reset(seed=seed)
-        if self._stepped and self._reloads >= RELOADS_PER_WORLD:
+        if self._stepped and self._restarts >= RELOADS_PER_WORLD:
             empty_world(self._client)
             self._load_world()
         elif self._stepped:
-            pb.removeBody(self._robot, physicsClientId=self._client)
-            self._robot = load_robot(self._client, self.MODEL)
+            restart_body(self._client, self._robot, self._movable)
             self._stepped = False
-            self._reloads += 1
+            self._restarts += 1
         joints = self._index.joints
         positions = [
             [self.np_random.uniform(low=-INITIAL_JOINT_RANGE, high=INITIAL_JOINT_RANGE)] for _ in joints
@@ -316,7 +331,8 @@ class LeanWalkerBase(gymnasium.Env):
     def _apply(self, action: np.ndarray) -> None:
         """Torques power * power_coef * clip(a, -1, 1), all joints in one call.
 
-        Python floats: the same IEEE operations as numpy's, without its per-call overhead."""
+        Python floats: the same IEEE operations as numpy's, without its per-call overhead (a numpy
+        call costs more than the whole loop over six joints)."""
         values = np.asarray(action, dtype=np.float64).tolist()
         if not all(map(math.isfinite, values)):
             raise ValueError(f"non-finite action {values}")
@@ -327,57 +343,53 @@ class LeanWalkerBase(gymnasium.Env):
 
     def _observe(self) -> np.ndarray:
         """The reference's calc_state: the same values through the same operations and roundings
-        (numpy's where its results could differ from Python's: sums, BLAS products, arctan2)."""
-        links = pb.getLinkStates(
-            self._robot, self._index.part_links, computeLinkVelocity=1, physicsClientId=self._client
-        )
-        joints = self._joint_values()
+        (numpy's where its results could differ from Python's: sums, BLAS products, sin, cos and
+        arctan2), from two queries (links, joints), clipped as Python floats (the same values:
+        rounding to float32 and clipping to the float32 bounds ±OBS_CLIP commute) and written in
+        one numpy call. The numpy calls cost more than the arithmetic, so there are few of them."""
+        client, robot, index = self._client, self._robot, self._index
+        links = pb.getLinkStates(robot, index.part_links, computeLinkVelocity=1, physicsClientId=client)
+        joints = pb.getJointStates(robot, index.joints, physicsClientId=client)
         angle = self._observe_position(links)
-        (_, _, z), orientation = links[self._index.body_row][:2]
+        body = links[index.body_row]
+        (_, _, z), orientation = body[:2]
         if self._initial_z is None:
             self._initial_z = z
         self.torso_z = z
         self.torso_rpy = roll, pitch, yaw = pb.getEulerFromQuaternion(orientation)
         angle -= yaw
-        rotation = self._rotation  # by -yaw, as the reference builds it
-        rotation[0, 0] = rotation[1, 1] = np.cos(-yaw)
-        rotation[1, 0] = np.sin(-yaw)
-        rotation[0, 1] = -np.sin(-yaw)
-        vx, vy, vz = rotation.dot(links[self._index.body_row][6])
-        obs = self._obs
-        obs[:] = [
-            z - self._initial_z, np.sin(angle), np.cos(angle),
-            SPEED_SCALE * vx, SPEED_SCALE * vy, SPEED_SCALE * vz, roll, pitch,
-            *joints, *self._contacts,
+        cos, sin = float(np.cos(-yaw)), float(np.sin(-yaw))
+        self._rotation[:2, :2] = (cos, -sin), (sin, cos)  # by -yaw, as the reference builds it
+        vx, vy, vz = self._rotation.dot(body[6]).tolist()
+        high, low = OBS_CLIP, -OBS_CLIP
+        # sines, cosines, roll (within ±pi), pitch (±pi/2) and contacts (0, 1) need no clip
+        values = [
+            min(max(v, low), high)
+            for v in (
+                z - self._initial_z, SPEED_SCALE * vx, SPEED_SCALE * vy, SPEED_SCALE * vz,
+                *[
+                    value
+                    for (position, speed, _, _), lower, span in zip(joints, index.lower, index.span)
+                    for value in (2 * (position - lower) / span - 1.0, JOINT_SPEED_SCALE * speed)
+                ],
+            )
         ]
-        # counted on the float32 values, as the reference: both sides of > rounded to float32
-        positions = obs[self._joint_positions].tolist()
-        self.joints_at_limit = sum(abs(p) > JOINT_LIMIT_FRACTION_F32 for p in positions)
-        np.maximum(obs, -OBS_CLIP, out=obs)  # np.clip, at half its overhead
-        np.minimum(obs, OBS_CLIP, out=obs)
-        return obs.copy()
-
-    def _joint_values(self) -> list[float]:
-        """Positions scaled to [-1, 1] between the limits and speeds × 0.1, interleaved."""
-        index = self._index
-        states = pb.getJointStates(self._robot, index.joints, physicsClientId=self._client)
-        values = []
-        for (position, speed, _, _), lower, span in zip(states, index.lower, index.span):
-            values.append(2 * (position - lower) / span - 1.0)
-            values.append(JOINT_SPEED_SCALE * speed)
-        return values
+        values[1:1] = (float(np.sin(angle)), float(np.cos(angle)))
+        values[6:6] = roll, pitch
+        values += self._contacts
+        self._finite = sum(values) == sum(values)  # NaN is the one non-finite value a clip leaves
+        return np.array(values, np.float32)
 
     def _observe_position(self, links: tuple) -> float:
         """Mean x, y of the parts and the floor (numpy's summation order, as the reference) and the
         distance to the target, which defines the potential; returns the direction to the target."""
-        parts_x, parts_y = self._parts_x, self._parts_y
-        parts_x[:-1] = [link[0][0] for link in links]
-        parts_y[:-1] = [link[0][1] for link in links]
-        x = float(np.add.reduce(parts_x)) / parts_x.size
-        y = float(np.add.reduce(parts_y)) / parts_y.size
+        floor_x, floor_y = self._floor_xy
+        count = len(links) + 1
+        x = numpy_sum([link[0][0] for link in links] + [floor_x]) / count
+        y = numpy_sum([link[0][1] for link in links] + [floor_y]) / count
         self.mean_xy = (x, y)
         to_target = self._to_target
-        to_target[0], to_target[1] = TARGET_Y - y, TARGET_X - x
+        to_target[:] = TARGET_Y - y, TARGET_X - x
         self._target_distance = math.sqrt(to_target.dot(to_target))  # np.linalg.norm's operations
         return float(np.arctan2(TARGET_Y - y, TARGET_X - x))
 
@@ -397,7 +409,7 @@ class LeanWalker2D(LeanWalkerBase):
         # as the reference: the height tested is the observation's float32 (z - z0), plus z0
         z = float(obs[0]) + self._initial_z
         alive = z > WALKER_MIN_TORSO_Z and abs(self.torso_rpy[1]) < MAX_PITCH
-        terminated = not alive or not np.isfinite(obs).all()
+        terminated = not alive or not self._finite
         return progress, terminated, {"progress": progress}
 
 
@@ -409,8 +421,11 @@ class LeanHalfCheetah(LeanWalkerBase):
     NON_FOOT = [HALFCHEETAH.feet.index(name) for name in ("fshin", "fthigh", "bshin", "bthigh")]
 
     def _outcome(self, obs: np.ndarray, progress: float) -> tuple[float, bool, dict]:
-        reward = progress - JOINT_AT_LIMIT_PENALTY * self.joints_at_limit
+        # counted on the float32 values, as the reference: both sides of > rounded to float32 (the
+        # clip to ±OBS_CLIP changes no |position| > JOINT_LIMIT_FRACTION)
+        at_limit = sum(abs(p) > JOINT_LIMIT_FRACTION_F32 for p in obs[self._joint_positions].tolist())
+        reward = progress - JOINT_AT_LIMIT_PENALTY * at_limit
         knees_down = any(self._contacts[i] for i in self.NON_FOOT)
         fell = self.torso_z < HALFCHEETAH_MIN_TORSO_Z or not abs(self.torso_rpy[1]) < MAX_PITCH
-        info = {"progress": progress, "joints_at_limit": self.joints_at_limit}
+        info = {"progress": progress, "joints_at_limit": at_limit}
         return float(reward), bool(fell or knees_down), info

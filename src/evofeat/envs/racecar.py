@@ -7,11 +7,12 @@ own (`evofeat.envs.track`), since the one of pybullet's demos is not in the pip 
 
 Speed is the point of most choices here: ground, walls as one static concave triangle mesh, and
 the car; rays see the walls alone through collision groups, so they need no filtering afterwards.
-A reset after any step removes the car and loads it again: moving it back would keep pybullet's
-contact manifolds and broadphase pairs of the episode before, and with them make an episode depend
-on what its environment ran before (see lean_walkers.LeanWalkerBase). Ground and walls are static
-and keep nothing of an episode, so they are built once (the walls' triangle mesh is most of the
-cost of building the world), and again every RELOADS_PER_WORLD resets (envs.shared).
+A reset after any step restarts the car as loaded (`shared.restart_body`): moving it back alone
+would keep pybullet's contact manifolds and broadphase pairs of the episode before, and with them
+make an episode depend on what its environment ran before (see lean_walkers.LeanWalkerBase).
+Ground and walls are static and keep nothing of an episode, so they are built once (the walls'
+triangle mesh is most of the cost of building the world), and again every RELOADS_PER_WORLD
+restarts (envs.shared).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 from gymnasium import spaces
 
 from evofeat.envs.quiet import c_output_silenced
-from evofeat.envs.shared import RELOADS_PER_WORLD, RENDER_SIZE
+from evofeat.envs.shared import RELOADS_PER_WORLD, RENDER_SIZE, movable_joints, restart_body
 from evofeat.envs.track import DEFAULT_TRACK_SEED, SectionProgress, make_track
 
 with c_output_silenced():  # pybullet prints its build time when imported
@@ -124,7 +125,7 @@ class RacecarEnv(gymnasium.Env):
         ):
             pb.setCollisionFilterGroupMask(body, -1, group, mask, physicsClientId=cid)
         self._load_car()
-        self._reloads = 0  # of the car in this world
+        self._restarts = 0  # of the car in this world
 
     def _load_car(self) -> None:
         cid = self._client
@@ -148,17 +149,18 @@ class RacecarEnv(gymnasium.Env):
         # then drives the rear wheels and the steering hinges
         for j in self._joints:
             pb.setJointMotorControl2(self._car, j, pb.VELOCITY_CONTROL, targetVelocity=0, force=0, physicsClientId=cid)
+        self._movable = movable_joints(cid, self._car)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        if self._stepped and self._reloads >= RELOADS_PER_WORLD:
+        if self._stepped and self._restarts >= RELOADS_PER_WORLD:
             self._build_world()
         elif self._stepped:
-            pb.removeBody(self._car, physicsClientId=self._client)
-            self._load_car()
-            self._reloads += 1
+            restart_body(self._client, self._car, self._movable)
+            self._stepped = False
+            self._restarts += 1
         options = options or {}
         track = self.track
         if options.get("fixed_start", self.fixed_start):

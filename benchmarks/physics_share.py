@@ -33,7 +33,7 @@ PARTS = ("physics", "env", "reset", "kernels", "wait")
 def install_timers(out_dir: str) -> None:
     """Wrap the timed functions in this process and write the sums to out_dir/<pid>.json after each
     result a worker sends (and at `dump`)."""
-    import multiprocessing.connection as connection
+    from multiprocessing import connection
 
     import pybullet
 

@@ -1,10 +1,10 @@
 """What a reset costs on evofeat's pybullet environments (not a test: prints numbers).
 
-A reset after a step removes the robot (the car) and loads it again; the static floor, ground and
-walls stay. This times it against rebuilding the whole world, which gives the same episodes (the
-way evofeat reset before), in one process, alternating the two, each the median of --repeats
-passes of --resets resets that each follow one step. Also printed: the step's own cost, so a
-reset can be read in steps.
+A reset after a step restarts the robot (the car) in place (`envs.shared.restart_body`); the static
+floor, ground and walls stay. This times it against the two ways evofeat reset before, which give
+the same episodes: removing the robot and loading it again, and rebuilding the whole world. All
+in one process, alternating, each the median of --repeats passes of --resets resets that each
+follow one step. Also printed: the step's own cost, so a reset can be read in steps.
 
     python benchmarks/resets.py --resets 300 --repeats 3
 """
@@ -18,6 +18,7 @@ import numpy as np
 
 import evofeat  # noqa: F401  (registers the environments)
 from evofeat.envs import lean_walkers
+from evofeat.envs.lean_walkers import pb
 from evofeat.envs.registry import ENVIRONMENTS
 from evofeat.rollout.lockstep import make_env
 
@@ -31,14 +32,28 @@ def rebuild_world(env) -> None:
         env._build_world()
 
 
-def ms_per_reset(env, resets: int, rebuild: bool) -> float:
-    """Milliseconds per (step, reset) pair; the world rebuilt before each reset if `rebuild`."""
+def reload_robot(env) -> None:
+    """The robot (car) removed and loaded again, as evofeat's reset did before it restarted it."""
+    if isinstance(env, lean_walkers.LeanWalkerBase):
+        pb.removeBody(env._robot, physicsClientId=env._client)
+        env._robot = lean_walkers.load_robot(env._client, env.MODEL)
+    else:
+        pb.removeBody(env._car, physicsClientId=env._client)
+        env._load_car()
+    env._stepped = False
+
+
+ARMS = {"restart": None, "reload": reload_robot, "rebuild": rebuild_world}
+
+
+def ms_per_reset(env, resets: int, before_reset) -> float:
+    """Milliseconds per (step, reset) pair, `before_reset(env)` (if any) called before each reset."""
     action = np.zeros(env.action_space.shape)
     start = time.perf_counter()
     for k in range(resets):
         env.step(action)
-        if rebuild:
-            rebuild_world(env)
+        if before_reset is not None:
+            before_reset(env)
         env.reset(seed=k)
     return 1e3 * (time.perf_counter() - start) / resets
 
@@ -49,7 +64,7 @@ def main() -> None:
     parser.add_argument("--resets", type=int, default=300)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    print(f"{'env':12} {'step ms':>8} {'reset ms':>9} {'in steps':>9} {'world rebuilt ms':>17} {'in steps':>9}")
+    print(f"{'env':12} {'step ms':>8}" + "".join(f" {arm + ' ms':>11} {'in steps':>9}" for arm in ARMS))
     for name in args.envs.split(","):
         env = make_env(ENVIRONMENTS[name].env_id)
         env.reset(seed=0)
@@ -58,13 +73,13 @@ def main() -> None:
         for _ in range(args.resets):
             env.step(action)
         step = 1e3 * (time.perf_counter() - start) / args.resets
-        timings: dict[bool, list[float]] = {False: [], True: []}
+        timings: dict[str, list[float]] = {arm: [] for arm in ARMS}
         for _ in range(args.repeats):
-            for rebuild in (True, False):
-                timings[rebuild].append(ms_per_reset(env, args.resets, rebuild) - step)
+            for arm, before_reset in ARMS.items():
+                timings[arm].append(ms_per_reset(env, args.resets, before_reset) - step)
         env.close()
-        reset, rebuilt = float(np.median(timings[False])), float(np.median(timings[True]))
-        print(f"{name:12} {step:8.3f} {reset:9.2f} {reset / step:9.1f} {rebuilt:17.2f} {rebuilt / step:9.1f}")
+        medians = [float(np.median(timings[arm])) for arm in ARMS]
+        print(f"{name:12} {step:8.3f}" + "".join(f" {ms:11.2f} {ms / step:9.1f}" for ms in medians))
 
 
 if __name__ == "__main__":

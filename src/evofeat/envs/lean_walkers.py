@@ -5,9 +5,10 @@ Python (docs/benchmarks.md#environments): one pybullet call per body part, joint
 numpy arrays per value.
 These environments build the same world (same MJCF, flags, floor, physics settings, load order)
 and compute the same observation, reward and termination with the same floating-point operations,
-but read the state with three batched queries per step (joints, links, robot-floor contacts) into
-preallocated arrays, and restart the robot between episodes without loading it again. For the same seed and actions an episode is the reference's, bit for bit
-(tests/test_lean_walkers.py), so the two are interchangeable in a run.
+but read the state with three batched queries per step (joints, links, robot-floor contacts),
+with few numpy calls, and restart the robot between episodes without loading it again. For the
+same seed and actions an episode is the reference's, bit for bit (tests/test_lean_walkers.py), so
+the two are interchangeable in a run.
 
 Quirks of the reference reproduced on purpose, so that numbers match (DESIGN §6):
 - the mean x/y position that defines the potential averages the robot's links AND the floor,

@@ -25,7 +25,12 @@ import numpy as np
 from gymnasium import spaces
 
 from evofeat.envs.quiet import c_output_silenced
-from evofeat.envs.shared import RELOADS_PER_WORLD, RENDER_SIZE, movable_joints, restart_body
+from evofeat.envs.shared import (
+    RELOADS_PER_WORLD,
+    RENDER_SIZE,
+    movable_joints,
+    restart_body,
+)
 from evofeat.envs.track import DEFAULT_TRACK_SEED, SectionProgress, make_track
 
 with c_output_silenced():  # pybullet prints its build time when imported

@@ -17,7 +17,9 @@ JOINT_AT_LIMIT_PENALTY = 0.1  # HalfCheetah: per joint at its limit, per step
 RENDER_SIZE = (320, 240)  # width, height of rgb_array frames
 
 # Every this many restarts of its robot (car) an environment empties its world and builds it
-# again: the same episodes (tests/test_episode_history.py) from a broadphase that starts anew.
+# again, which gives the same episodes (tests/test_episode_history.py). This bounded the memory
+# pybullet kept of removed robots when a reset loaded the robot again; a restart keeps nothing
+# that grows (docs/benchmarks.md#environments), so it now only restarts the broadphase too.
 RELOADS_PER_WORLD = 1000
 
 

@@ -42,7 +42,7 @@ def test_the_usage_pages_python_blocks_run_as_written(tmp_path, monkeypatch):
     assert (tmp_path / "exps/notebook/report/curves-walker2d.svg").is_file()
 
 
-@pytest.mark.parametrize("condition", ["AE-FM", "StS"])
+@pytest.mark.parametrize("condition", [pytest.param("AE-FM", marks=pytest.mark.slow), "StS"])
 def test_agent_act_plays_the_evaluators_episodes_exactly(tmp_path, condition):
     """Agent.act one observation at a time (with the forward model's LSTM state or the encoder's
     window) gives the returns of Agent.evaluate, which `evofeat eval` prints, bit for bit."""
@@ -118,6 +118,7 @@ def test_tensorboard_scalars_match_metrics_once_each_after_a_stop_and_resume(tmp
         assert [s.value for s in scalars] == [float(np.float32(r[tag])) for r in rows], tag
 
 
+@pytest.mark.slow
 def test_report_writes_each_figure_format_asked_for(tmp_path):
     for seed in (1, 2):
         fake_run(tmp_path, "EtE", seed, final=5.0 + seed)
@@ -154,6 +155,7 @@ def test_the_progress_line_fits_80_columns_with_its_eta_and_logs_print_it_too():
     assert len(lines) == 2 and all("ETA" in line and "mse 0.1234" in line for line in lines)
 
 
+@pytest.mark.slow
 def test_every_command_help_has_examples():
     for command in ("train", "resume", "eval", "experiment", "report", "plan"):
         shown = evofeat_cli(command, "--help")
@@ -202,6 +204,7 @@ def test_workers_of_the_console_script_never_load_torch(tmp_path):
         process.wait(timeout=60)
 
 
+@pytest.mark.slow
 def test_a_stdin_script_can_use_the_process_pool(tmp_path):
     """`python -` has no main file for spawned workers to import again; they must not try."""
     code = (

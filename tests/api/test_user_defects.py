@@ -59,6 +59,7 @@ def test_a_run_whose_checkpoint_is_missing_is_refused_and_restarts_only_when_ask
     np.testing.assert_equal(comparable(run.path), comparable(straight.path))
 
 
+@pytest.mark.slow
 def test_train_restart_replaces_a_run_and_a_run_with_nothing_recorded_starts_without_asking(tmp_path):
     run = api_train(tmp_path, steps=700)
     again = api_train(tmp_path, steps=1500, exist_ok="restart")

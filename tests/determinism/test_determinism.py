@@ -58,7 +58,8 @@ def test_repeated_runs_with_two_workers_equal_the_one_worker_run(tmp_path):
 STRATEGIES = ["openai-es", "pgpe", "snes", "cma-es", "sep-cma-es"]
 
 
-@pytest.mark.parametrize("strategy", STRATEGIES)
+# pycma's two are slow to start: their worker-count runs go with the slow tests, their resumes stay
+@pytest.mark.parametrize("strategy", [s if "cma" not in s else pytest.param(s, marks=pytest.mark.slow) for s in STRATEGIES])
 def test_same_metrics_with_one_and_two_workers(tmp_path, tiny_config, strategy):
     serial = train(tmp_path, "serial", tiny_config(es__strategy=strategy))
     pooled = train(tmp_path, "pool", tiny_config(es__strategy=strategy, parallel__backend="processes", parallel__workers=2))

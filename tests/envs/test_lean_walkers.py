@@ -93,6 +93,7 @@ def test_random_actions_give_the_reference_episodes(env_ids):
     assert all(terminated for _, terminated in ends), "random actions should make the robots fall"
 
 
+@pytest.mark.slow
 def test_a_balancing_walker_gives_the_reference_episodes():
     ends = compare(WALKER, [(seed, lambda: walker_balance) for seed in (0, 1, 2)])
     lengths = [length for length, _ in ends]

@@ -127,7 +127,7 @@ def test_staggered_windows_equal_each_window_run_alone_bit_for_bit():
             begin(1, rng.normal(size=OBS))
 
 
-@pytest.mark.parametrize("kind", ["AE", "AE-FM", "StS", "FStS"])
+@pytest.mark.parametrize("kind", ["AE", pytest.param("AE-FM", marks=pytest.mark.slow), "StS", "FStS"])
 def test_training_brings_mse_well_below_data_variance(kind):
     torch.set_num_threads(1)
     train = filled_buffer(oscillator_episodes(12, 60, seed=0))

@@ -11,6 +11,7 @@ from helpers import train_with_versions as run
 from helpers import metrics_without_time as compared
 
 
+@pytest.mark.slow
 def test_star_condition_keeps_learning_and_tracks_policy_data(tmp_path, tiny_config):
     # running statistics, as StS has, so that generation 1 sees the same inputs in both runs
     star_config = tiny_config(run__condition="StS*", policy__input="running", **FEATURES)
@@ -32,6 +33,7 @@ def test_star_condition_keeps_learning_and_tracks_policy_data(tmp_path, tiny_con
     assert str(agent["extractor_kind"]) == "StS" and "extractor/enc_w" in agent
 
 
+@pytest.mark.slow
 def test_saved_agent_replays_with_the_features_it_was_evolved_with(tmp_path, tiny_config):
     from evofeat.agent import Agent
     from evofeat.rollout import SerialBackend
@@ -95,6 +97,7 @@ def test_star_policy_inputs_are_normalised_with_the_current_extractor_on_the_buf
     assert len(checked) >= 3 and len(set(checked)) == len(checked)
 
 
+@pytest.mark.slow
 def test_numbers_do_not_depend_on_the_torch_threads_the_process_started_with(tmp_path, tiny_config):
     """torch's reductions give other last bits with other thread counts; features.threads fixes
     the count, so a machine's cores (or a caller's set_num_threads) cannot change a run."""
@@ -108,7 +111,7 @@ def test_numbers_do_not_depend_on_the_torch_threads_the_process_started_with(tmp
     np.testing.assert_equal(runs[0], runs[1])
 
 
-@pytest.mark.parametrize("checkpoint_s", [0, 3600])
+@pytest.mark.parametrize("checkpoint_s", [0, pytest.param(3600, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("stop_epoch", [1, pytest.param(3, marks=pytest.mark.slow)])
 def test_a_pre_training_stopped_mid_way_resumes_from_its_last_epoch_with_the_same_numbers(
     tmp_path, tiny_config, checkpoint_s, stop_epoch

@@ -1,12 +1,19 @@
 #!/usr/bin/env bash
-# Copy what the repository keeps of the grids in OUT (each finished or running run's config.toml,
-# metrics.csv and records.jsonl) into results/reproduction/, leaving checkpoints, buffers and traces.
+# Copy what the repository keeps of the grids' finished runs in OUT (config.toml, metrics.csv and
+# records.jsonl) into results/reproduction/, leaving checkpoints, buffers and traces. An unfinished
+# run is left out: without its checkpoint, a committed copy could neither resume nor be reported.
 set -euo pipefail
 out=${1:?usage: collect.sh OUT}
 here=$(cd "$(dirname "$0")" && pwd)
+python=${PYTHON:-$here/../../.venv/bin/python}
 cd "$out"
-find . -name config.toml | while read -r config; do
-  run=$(dirname "$config")
+"$python" - <<'PY' | while read -r run; do
+from pathlib import Path
+from evofeat.rundir.runs import read_run
+for config in sorted(Path(".").rglob("config.toml")):
+    if config.parent.parent.name != "report" and read_run(config.parent).finished:
+        print(config.parent)
+PY
   mkdir -p "$here/$run"
   for f in config.toml metrics.csv records.jsonl; do
     [ -f "$run/$f" ] && cp "$run/$f" "$here/$run/$f"

@@ -4,7 +4,9 @@
 # its own venv, in the background, so that code changes never reach a running grid:
 #   git worktree add --detach ../grid COMMIT && python3 -m venv ../grid/.venv
 #   ../grid/.venv/bin/pip install -e ../grid && nohup nice -n 19 ../grid/results/reproduction/run.sh OUT &
-# OUT holds whole run folders (checkpoints included); collect.sh copies what is committed.
+# OUT holds whole run folders (checkpoints included); collect.sh copies what is committed, and
+# restore.sh puts the committed finished runs back into a new OUT, so that a grid goes on across
+# machines: only what is committed outlives one.
 set -euo pipefail
 # With the kernel's autogroups (sched_autogroup_enabled), a background session shares the CPU
 # with others as a whole, whatever its nice: lower the session's own weight too.
@@ -16,13 +18,20 @@ grid() {  # folder, then the experiment's arguments
   local folder=$1; shift
   nice -n 19 "$evofeat" experiment "$@" --out "$out/$folder" --parallel-runs 2 --workers-per-run 1
 }
-# 1. the input treatment, StS against StS* (issue 27: settle it before the main grid); seeds
-#    interleaved across the treatments so that a partial grid already compares all four
-for seeds in 1-3 4-6 7-10; do
-  grid treatments/raw5 presets/reproduction/walker2d-treatments.toml --seeds "$seeds"
-  grid treatments/running presets/reproduction/walker2d-treatments.toml --seeds "$seeds" \
+# 1. the input treatment, StS against StS* (issue 27: settle it before the main grid). Seeds 1-5
+#    of the authors' raw5 and of running first: 5 against 5 is the smallest comparison whose p
+#    can pass 0.01, and running is the treatment the earlier 3-seed checks favoured; then raw and
+#    buffer, then seeds 6-10 of all four.
+raw5() { grid treatments/raw5 presets/reproduction/walker2d-treatments.toml --seeds "$1"; }
+running() {
+  grid treatments/running presets/reproduction/walker2d-treatments.toml --seeds "$1" \
     --set policy.input=running --set policy.input_scale=1
-  grid treatments/raw presets/reproduction/walker2d-treatments.toml --seeds "$seeds" --set policy.input_scale=1
-  grid treatments/buffer presets/reproduction/walker2d-treatments.toml --seeds "$seeds" \
+}
+raw() { grid treatments/raw presets/reproduction/walker2d-treatments.toml --seeds "$1" --set policy.input_scale=1; }
+buffer() {
+  grid treatments/buffer presets/reproduction/walker2d-treatments.toml --seeds "$1" \
     --set policy.input=buffer --set policy.input_scale=1
+}
+for seeds in 1-5 6-10; do
+  raw5 "$seeds"; running "$seeds"; raw "$seeds"; buffer "$seeds"
 done

@@ -21,7 +21,8 @@ grid() {  # folder, then the experiment's arguments
 # 1. the input treatment, StS against StS* (issue 27: settle it before the main grid). Seeds 1-5
 #    of the authors' raw5 and of running first: 5 against 5 is the smallest comparison whose p
 #    can pass 0.01, and running is the treatment the earlier 3-seed checks favoured; then raw and
-#    buffer, then seeds 6-10 of all four.
+#    buffer, then seeds 6-10 of all four. One seed per call, so that the two twins of a seed run
+#    side by side and a grid cut short by the end of a machine's session is still paired.
 raw5() { grid treatments/raw5 presets/reproduction/walker2d-treatments.toml --seeds "$1"; }
 running() {
   grid treatments/running presets/reproduction/walker2d-treatments.toml --seeds "$1" \
@@ -32,6 +33,9 @@ buffer() {
   grid treatments/buffer presets/reproduction/walker2d-treatments.toml --seeds "$1" \
     --set policy.input=buffer --set policy.input_scale=1
 }
-for seeds in 1-5 6-10; do
-  raw5 "$seeds"; running "$seeds"; raw "$seeds"; buffer "$seeds"
+for treatment in raw5 running raw buffer; do
+  for seed in 1 2 3 4 5; do "$treatment" "$seed"; done
+done
+for treatment in raw5 running raw buffer; do
+  for seed in 6 7 8 9 10; do "$treatment" "$seed"; done
 done

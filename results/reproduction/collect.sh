@@ -2,6 +2,8 @@
 # Copy what the repository keeps of the grids' finished runs in OUT (config.toml, metrics.csv and
 # records.jsonl) into results/reproduction/, leaving checkpoints, buffers and traces. An unfinished
 # run is left out: without its checkpoint, a committed copy could neither resume nor be reported.
+# A copied config.toml's run.out names the committed folder rather than this machine's OUT (run.out
+# is where the run was written, not a setting that changes its numbers).
 set -euo pipefail
 out=${1:?usage: collect.sh OUT}
 here=$(cd "$(dirname "$0")" && pwd)
@@ -18,4 +20,5 @@ PY
   for f in config.toml metrics.csv records.jsonl; do
     [ -f "$run/$f" ] && cp "$run/$f" "$here/$run/$f"
   done
+  sed -i "s|^out = .*|out = \"results/reproduction/$(dirname "$run")\"|" "$here/$run/config.toml"
 done

@@ -1,0 +1,76 @@
+"""The treatment table of docs/reproduction.md: StS against StS* under each feature-input treatment,
+one experiment folder each, computed from whatever finished runs the folders hold.
+
+    python results/reproduction/treatments.py results/reproduction/treatments
+
+The per-folder reports (`evofeat report FOLDER`) hold the same tests; this lays them side by side,
+because the question is which treatment, if any, lets continual training beat a frozen extractor.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from evofeat.analysis.report import EnvReport, analyse
+from evofeat.analysis.statistics import Comparison, compare
+
+# the folders run.sh writes, with what each feeds the policy (docs/design.md#policy-input)
+TREATMENTS = {
+    "raw5": "raw × 5 (the authors')",
+    "running": "running statistics",
+    "raw": "raw",
+    "buffer": "buffer statistics",
+}
+HEADER = (
+    "| treatment | runs | StS | StS\\* | U of StS\\* | p | Cliff's δ | MSE StS | MSE StS\\* | p (MSE) | "
+    "StS at ¼ | StS\\* at ¼ |"
+)
+
+
+def _quarter(env: EnvReport, condition: str) -> float:
+    """The median best-so-far at a quarter of the budget, where StS* was seen to lead before."""
+    index = int(np.searchsorted(env.grid, env.grid[-1] / 4))
+    return float(np.median(env.curves[condition][:, index]))
+
+
+def _p(test: Comparison) -> str:
+    return f"{test.p:.2g}"
+
+
+def row(name: str, env: EnvReport) -> str:
+    fitness = compare(env.finals["StS*"], env.finals["StS"])
+    mse = compare(env.mse["StS"][-1], env.mse["StS*"][-1])
+    cells = [
+        TREATMENTS[name],
+        f"{fitness.n_b} + {fitness.n_a}",
+        f"{fitness.median_b:.2f}",
+        f"{fitness.median_a:.2f}",
+        f"{fitness.u:g}",
+        _p(fitness),
+        f"{fitness.cliffs_delta:+.2f}",
+        f"{mse.median_a:.3g}",
+        f"{mse.median_b:.3g}",
+        _p(mse),
+        f"{_quarter(env, 'StS'):.2f}",
+        f"{_quarter(env, 'StS*'):.2f}",
+    ]
+    return "| " + " | ".join(cells) + " |"
+
+
+def table(root: Path) -> list[str]:
+    lines = [HEADER, "|" + "---|" * (HEADER.count("|") - 1)]
+    for name in TREATMENTS:
+        folder = root / name
+        if not folder.is_dir():
+            continue
+        env = next((e for e in analyse(folder).envs if e.env == "walker2d"), None)
+        if env is not None and {"StS", "StS*"} <= env.finals.keys():
+            lines.append(row(name, env))
+    return lines
+
+
+if __name__ == "__main__":
+    print("\n".join(table(Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).parent / "treatments"))))

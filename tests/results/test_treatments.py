@@ -1,0 +1,41 @@
+"""docs/reproduction.md's treatment table is what the committed runs hold: each row's medians are
+those of the runs' best post-evaluated fitness and end-of-budget extractor error, as metrics.csv
+has them."""
+
+import csv
+import importlib.util
+import re
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2] / "results" / "reproduction"
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("treatments", ROOT / "treatments.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def last_rows(folder: Path, condition: str) -> list[dict]:
+    name = re.compile(f"walker2d-{condition}-s[0-9]+")
+    runs = sorted(p for p in folder.glob("*/metrics.csv") if name.fullmatch(p.parent.name))
+    return [list(csv.DictReader(path.open()))[-1] for path in runs]
+
+
+def test_each_committed_treatment_has_a_row_with_its_runs_medians():
+    script = load_script()
+    present = [name for name in script.TREATMENTS if (ROOT / "treatments" / name).is_dir()]
+    assert present, "no treatment folder is committed"
+    lines = script.table(ROOT / "treatments")
+    assert len(lines) == 2 + len(present)
+    for name, line in zip(present, lines[2:]):
+        cells = [cell.strip() for cell in line.strip("| ").split("|")]
+        assert cells[0] == script.TREATMENTS[name]
+        frozen, star = (last_rows(ROOT / "treatments" / name, c) for c in ("StS", "StS-star"))
+        assert cells[1] == f"{len(frozen)} + {len(star)}"
+        for rows, fitness, mse in ((frozen, cells[2], cells[7]), (star, cells[3], cells[8])):
+            assert fitness == f"{np.median([float(r['best_post_fitness']) for r in rows]):.2f}"
+            assert mse == f"{np.median([float(r['feature_mse_policy']) for r in rows]):.3g}"

@@ -16,6 +16,7 @@ import numpy as np
 
 from evofeat.analysis.report import EnvReport, analyse
 from evofeat.analysis.statistics import Comparison, compare
+from evofeat.errors import EvofeatError
 
 # the folders run.sh writes, with what each feeds the policy (docs/design.md#policy-input)
 TREATMENTS = {
@@ -64,9 +65,12 @@ def table(root: Path) -> list[str]:
     lines = [HEADER, "|" + "---|" * (HEADER.count("|") - 1)]
     for name in TREATMENTS:
         folder = root / name
-        if not folder.is_dir():
+        if not any(folder.glob("*/config.toml")):
             continue
-        env = next((e for e in analyse(folder).envs if e.env == "walker2d"), None)
+        try:
+            env = next((e for e in analyse(folder).envs if e.env == "walker2d"), None)
+        except EvofeatError:  # no finished run yet
+            continue
         if env is not None and {"StS", "StS*"} <= env.finals.keys():
             lines.append(row(name, env))
     return lines

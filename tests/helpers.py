@@ -147,10 +147,11 @@ def wait_for(predicate, timeout=120.0):
 FAKE_BUDGET = 1000
 
 
-def fake_run(folder, condition, seed, final, budget=FAKE_BUDGET, generations=4, mse=0.5, reached=1.0):
-    """A run directory that got to `reached` of its budget, its best fitness so far climbing
-    linearly to `final`."""
-    config = load_config(None, {("run", "condition"): condition, ("run", "seed"): seed, ("run", "steps"): budget})
+def fake_run(folder, condition, seed, final, budget=FAKE_BUDGET, generations=4, mse=0.5, reached=1.0, counts="all"):
+    """A run directory that got to `reached` of its budget (of `counts` steps, run.budget_counts),
+    its best fitness so far climbing linearly to `final`."""
+    settings = {("run", "condition"): condition, ("run", "seed"): seed, ("run", "steps"): budget}
+    config = load_config(None, {**settings, ("run", "budget_counts"): counts})
     store = RunStore.create(folder / run_name(config), config)
     extractor = condition != "EtE"
     for g in range(1, generations + 1):

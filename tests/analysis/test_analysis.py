@@ -112,6 +112,20 @@ def test_report_finds_a_clear_difference_significant_and_identical_ones_not(tmp_
     assert page.count("data:image/png;base64,") == 3 and "<table>" in page
 
 
+def test_report_names_the_steps_its_budget_counts(tmp_path):
+    fake_run(tmp_path / "all", "EtE", 1, final=5.0)
+    fake_run(tmp_path / "es", "StS", 1, final=5.0, counts="es")
+    fake_run(tmp_path / "mixed", "EtE", 1, final=5.0)
+    fake_run(tmp_path / "mixed", "StS", 1, final=5.0, counts="es")
+    for folder, counted in (("all", "environment steps"), ("es", "ES sample steps"), ("mixed", "counted steps")):
+        (env,) = analyse(tmp_path / folder).envs
+        assert (env.counted, env.xlabel) == (counted, counted)
+        write_report(tmp_path / folder, tmp_path / folder / "report")
+        assert f"Budget: 1,000 {counted} per run." in (tmp_path / folder / "report" / "report.md").read_text()
+    (env,) = analyse(tmp_path / "es", x="es-steps").envs
+    assert env.xlabel == "ES sample steps (the authors' axis)"
+
+
 def test_report_lists_unfinished_runs_and_keeps_them_out_of_the_statistics(tmp_path):
     for seed in (1, 2):
         fake_run(tmp_path, "EtE", seed, final=5.0)

@@ -89,6 +89,19 @@ class EnvReport:
             if Condition.parse(c).continual and any(np.isfinite(mse_at(r, 0.0, "feature_drift")) for r in runs)
         }
 
+    @property
+    def counted(self) -> str:
+        """What the budget, and so the `steps` axis, counts (run.budget_counts): every environment
+        step, or the ES samples' only, as the authors' code does."""
+        kinds = {r.config.run.budget_counts for runs in self.runs.values() for r in runs}
+        if kinds == {"all"}:
+            return "environment steps"
+        return "ES sample steps" if kinds == {"es"} else "counted steps"
+
+    @property
+    def xlabel(self) -> str:
+        return self.counted if self.x == "steps" else dict(X_AXES.values())[self.x]
+
     def _band(self, curves: np.ndarray) -> Band:
         """Mean and band where every replication has reached the step (a mean over a changing set
         of runs would jump where one of them stops); the mean alone below MIN_BAND_RUNS runs."""
@@ -175,7 +188,7 @@ def _env_section(env: EnvReport, image: Callable[[str], str], fmt: str) -> list[
     lines = [
         f"## {env.env}",
         "",
-        f"Budget: {' and '.join(f'{b:,}' for b in env.budgets)} environment steps per run. "
+        f"Budget: {' and '.join(f'{b:,}' for b in env.budgets)} {env.counted} per run. "
         f"Replications: {replications}.",
         "",
         f"![best fitness so far, {env.env}]({image(curves_file(env.env, fmt))})",
@@ -334,13 +347,14 @@ def write_report(
     written = []
     for env in report.envs:
         for fmt in chosen:
-            draw_curves(env.env, env.grid, env.bands, env.curves, CONFIDENCE, out / curves_file(env.env, fmt), X_AXES[x][1])
-            written.append(out / curves_file(env.env, fmt))
+            curves = out / curves_file(env.env, fmt)
+            draw_curves(env.env, env.grid, env.bands, env.curves, CONFIDENCE, curves, env.xlabel)
+            written.append(curves)
             if env.mse:
                 draw_mse(env.env, list(STAGES), env.mse, out / mse_file(env.env, fmt), mse_log)
                 written.append(out / mse_file(env.env, fmt))
             if env.drift:
-                draw_drift(env.env, env.grid, env.drift, out / drift_file(env.env, fmt), X_AXES[x][1])
+                draw_drift(env.env, env.grid, env.drift, out / drift_file(env.env, fmt), env.xlabel)
                 written.append(out / drift_file(env.env, fmt))
     (out / "report.md").write_text(markdown(report, lambda name: name, chosen[0]))
     (out / "report.html").write_text(html(report, out, chosen[0]))

@@ -129,7 +129,7 @@ def claims_markdown(envs: list) -> list[str]:
         f"p < {ALPHA}; the paper: 10 replications of {PAPER_BUDGET:,} steps). A claim is supported when every "
         "comparison goes its way at p < 0.01, contradicted when one goes the other way at p < 0.01.",
         "",
-        "| claim | verdict | env | A | B | on | median A | median B | U | p | Cliff's δ | n | budget |",
+        "| claim: its verdict | this comparison | env | A | B | on | median A | median B | U | p | Cliff's δ | n | budget |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for claim in found:

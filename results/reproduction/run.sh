@@ -16,7 +16,7 @@ here=$(cd "$(dirname "$0")" && pwd)
 evofeat=${EVOFEAT:-$here/../../.venv/bin/evofeat}
 grid() {  # folder, then the experiment's arguments
   local folder=$1; shift
-  nice -n 19 "$evofeat" experiment "$@" --out "$out/$folder" --parallel-runs 2 --workers-per-run 1
+  nice -n 19 "$evofeat" experiment "$@" --out "$out/$folder" --parallel-runs "${PARALLEL:-2}" --workers-per-run 1
 }
 # 1. the input treatment, StS against StS* (issue 27: settle it before the main grid). Seeds 1-5
 #    of the authors' raw5 and of running first: 5 against 5 is the smallest comparison whose p
@@ -38,4 +38,29 @@ for treatment in raw5 running raw buffer; do
 done
 for treatment in raw5 running raw buffer; do
   for seed in 6 7 8 9 10; do "$treatment" "$seed"; done
+done
+# 2. the main grid on the treatment the first selected (docs/reproduction.md): the authors' raw × 5
+#    for both twins. EtE has no extractor: the authors' EtE is evorobotpy2's, which normalises the
+#    observation with running statistics and has no ×5, so its runs say so per run in the same folder.
+authors() { grid "$1" "presets/authors/$2.toml" "${@:3}"; }
+main() { authors walker2d-main walker2d --conditions "StS,StS*" --set run.steps=2000000 --seeds "$1"; }
+ete() {  # folder, env, steps, seeds: two EtE runs side by side
+  authors "$1" "$2" --conditions EtE --set run.steps="$3" --seeds "$4" --set policy.input=running --set policy.input_scale=1
+}
+for seed in 1 2 3 4 5 6 7 8 9 10; do main "$seed"; done
+for seeds in 1,2 3,4 5,6 7,8 9,10; do ete walker2d-main walker2d 2000000 "$seeds"; done
+# 3. the extractor pairs, frozen against *, 5 seeds × 600,000 steps
+for pair in AE AE-FM FStS; do
+  for seed in 1 2 3 4 5; do
+    authors walker2d-pairs walker2d --conditions "$pair,$pair*" --set run.steps=600000 --seeds "$seed"
+  done
+done
+# 4. the other environments, EtE against StS*, 5 seeds × 10^6 steps
+#    (EtE and StS* of a seed side by side: two experiments share a folder through the run locks)
+for env in halfcheetah racecar; do
+  for seed in 1 2 3 4 5; do
+    PARALLEL=1 authors "$env" "$env" --conditions "StS*" --set run.steps=1000000 --seeds "$seed" & sts=$!
+    PARALLEL=1 ete "$env" "$env" 1000000 "$seed" & ete=$!
+    wait "$sts" && wait "$ete"
+  done
 done

@@ -5,6 +5,8 @@ one experiment folder each, computed from whatever finished runs the folders hol
 
 The per-folder reports (`evofeat report FOLDER`) hold the same tests; this lays them side by side,
 because the question is which treatment, if any, lets continual training beat a frozen extractor.
+A second table tests each condition's final fitness under every treatment against the authors' raw × 5,
+because a treatment can move both twins at once, which the first table cannot show.
 """
 
 from __future__ import annotations
@@ -61,8 +63,9 @@ def row(name: str, env: EnvReport) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
-def table(root: Path) -> list[str]:
-    lines = [HEADER, "|" + "---|" * (HEADER.count("|") - 1)]
+def walkers(root: Path) -> dict[str, EnvReport]:
+    """Each treatment folder's walker2d runs, where it holds finished StS and StS* runs."""
+    found = {}
     for name in TREATMENTS:
         folder = root / name
         if not any(folder.glob("*/config.toml")):
@@ -72,9 +75,34 @@ def table(root: Path) -> list[str]:
         except EvofeatError:  # no finished run yet
             continue
         if env is not None and {"StS", "StS*"} <= env.finals.keys():
-            lines.append(row(name, env))
+            found[name] = env
+    return found
+
+
+def table(root: Path) -> list[str]:
+    return [HEADER, "|" + "---|" * (HEADER.count("|") - 1), *(row(name, env) for name, env in walkers(root).items())]
+
+
+def against_reference(root: Path, reference: str = "raw5") -> list[str]:
+    """Each condition's final fitness under every other treatment, tested against `reference`'s."""
+    envs = walkers(root)
+    if reference not in envs:
+        return []
+    lines = [
+        f"| condition | treatment | runs | median | median under {TREATMENTS[reference]} | U | p | Cliff's δ |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for condition in ("StS", "StS*"):
+        for name, env in envs.items():
+            if name != reference:
+                test = compare(env.finals[condition], envs[reference].finals[condition])
+                lines.append(
+                    f"| {condition.replace('*', chr(92) + '*')} | {TREATMENTS[name]} | {test.n_a} + {test.n_b} "
+                    f"| {test.median_a:.2f} | {test.median_b:.2f} | {test.u:g} | {_p(test)} | {test.cliffs_delta:+.2f} |"
+                )
     return lines
 
 
 if __name__ == "__main__":
-    print("\n".join(table(Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).parent / "treatments"))))
+    root = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).parent / "treatments")
+    print("\n".join([*table(root), "", *against_reference(root)]))

@@ -39,3 +39,20 @@ def test_each_committed_treatment_has_a_row_with_its_runs_medians():
         for rows, fitness, mse in ((frozen, cells[2], cells[7]), (star, cells[3], cells[8])):
             assert fitness == f"{np.median([float(r['best_post_fitness']) for r in rows]):.2f}"
             assert mse == f"{np.median([float(r['feature_mse_policy']) for r in rows]):.3g}"
+
+
+def test_each_condition_is_tested_against_the_authors_treatment_on_its_runs_medians():
+    script = load_script()
+    present = [name for name in script.TREATMENTS if (ROOT / "treatments" / name).is_dir()]
+    lines = script.against_reference(ROOT / "treatments")
+    if "raw5" not in present:
+        assert lines == []
+        return
+    others = [name for name in present if name != "raw5"]
+    assert len(lines) == 2 + 2 * len(others)
+    for line, (condition, name) in zip(lines[2:], [(c, n) for c in ("StS", "StS-star") for n in others]):
+        cells = [cell.strip() for cell in line.strip("| ").split("|")]
+        assert cells[1] == script.TREATMENTS[name]
+        for folder, cell in ((name, cells[3]), ("raw5", cells[4])):
+            rows = last_rows(ROOT / "treatments" / folder, condition)
+            assert cell == f"{np.median([float(r['best_post_fitness']) for r in rows]):.2f}"

@@ -6,7 +6,9 @@ one experiment folder each, computed from whatever finished runs the folders hol
 The per-folder reports (`evofeat report FOLDER`) hold the same tests; this lays them side by side,
 because the question is which treatment, if any, lets continual training beat a frozen extractor.
 A second table tests each condition's final fitness under every treatment against the authors' raw × 5,
-because a treatment can move both twins at once, which the first table cannot show.
+because a treatment can move both twins at once, which the first table cannot show. A third asks
+whether StS*'s features drifting under the policy holds it back: each treatment's StS* drift early
+and late in the budget, and across every StS* run, Spearman's ρ between late drift and final fitness.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import spearmanr
 
 from evofeat.analysis.report import EnvReport, analyse
 from evofeat.analysis.statistics import Comparison, compare
@@ -103,6 +106,26 @@ def against_reference(root: Path, reference: str = "raw5") -> list[str]:
     return lines
 
 
+def _drift(env: EnvReport, start: float, stop: float) -> np.ndarray:
+    """Each StS* run's median feature_drift over the grid points in (start, stop] of the budget."""
+    share = env.grid / env.grid[-1]
+    return np.nanmedian(env.drift["StS*"][:, (share > start) & (share <= stop)], axis=1)  # NaN before the first generation
+
+
+def drift_table(root: Path) -> list[str]:
+    envs = {name: env for name, env in walkers(root).items() if "StS*" in env.drift}
+    if not envs:
+        return []
+    lines = ["| treatment | StS\\* drift, first ¼ | StS\\* drift, last ¼ |", "|---|---|---|"]
+    late, finals = [], []
+    for name, env in envs.items():
+        lines.append(f"| {TREATMENTS[name]} | {np.median(_drift(env, 0, 0.25)):.2e} | {np.median(_drift(env, 0.75, 1)):.2e} |")
+        late += list(_drift(env, 0.75, 1))
+        finals += list(env.finals["StS*"])
+    rho = spearmanr(late, finals)
+    return [*lines, "", f"Spearman's ρ, late drift against final fitness, {len(late)} StS\\* runs: {rho.statistic:+.2f} (p = {rho.pvalue:.2g})"]
+
+
 if __name__ == "__main__":
     root = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).parent / "treatments")
-    print("\n".join([*table(root), "", *against_reference(root)]))
+    print("\n".join([*table(root), "", *against_reference(root), "", *drift_table(root)]))

@@ -56,3 +56,19 @@ def test_each_condition_is_tested_against_the_authors_treatment_on_its_runs_medi
         for folder, cell in ((name, cells[3]), ("raw5", cells[4])):
             rows = last_rows(ROOT / "treatments" / folder, condition)
             assert cell == f"{np.median([float(r['best_post_fitness']) for r in rows]):.2f}"
+
+
+def test_drift_table_counts_every_star_run_and_its_drifts_are_the_runs_own():
+    script = load_script()
+    present = [name for name in script.TREATMENTS if (ROOT / "treatments" / name).is_dir()]
+    lines = script.drift_table(ROOT / "treatments")
+    runs = 0
+    for name, line in zip(present, lines[2:]):
+        cells = [cell.strip() for cell in line.strip("| ").split("|")]
+        assert cells[0] == script.TREATMENTS[name]
+        stars = [list(csv.DictReader(p.open())) for p in (ROOT / "treatments" / name).glob("walker2d-StS-star-s*/metrics.csv")]
+        budget = max(float(rows[-1]["steps"]) for rows in stars)
+        late = [float(r["feature_drift"]) for rows in stars for r in rows if float(r["steps"]) >= 0.75 * budget]
+        assert min(late) <= float(cells[2]) <= max(late)
+        runs += len(stars)
+    assert f", {runs} StS" in lines[-1]

@@ -17,11 +17,6 @@ RESULTS = Path(__file__).resolve().parents[2] / "results"
 GENERATIONS = 3
 
 
-def first_run_of_each_grid() -> list[Path]:
-    grids = sorted({config.parent.parent for config in RESULTS.glob("**/config.toml")})
-    return [sorted(p.parent for p in grid.glob("*/config.toml"))[0] for grid in grids]
-
-
 def recorded_kernels(run: Path) -> dict:
     """The processor and kernels of the process that trained the run, where its record says."""
     path = run / RECORDS_FILE
@@ -31,6 +26,20 @@ def recorded_kernels(run: Path) -> dict:
     return {k: first[k] for k in cpu_kernels() if k in first}
 
 
+def kernels_differ(run: Path) -> dict:
+    """The recorded kernels that are not this machine's, as (then, here)."""
+    here = cpu_kernels()
+    return {k: (v, here[k]) for k, v in recorded_kernels(run).items() if k != "cpu" and v != here[k]}
+
+
+def first_run_of_each_grid() -> list[Path]:
+    """Per grid, its first run that this machine's kernels can recompute bit for bit, else its first
+    run (skipped): a grid that went on across machines holds runs of each machine's kernels."""
+    grids = sorted({config.parent.parent for config in RESULTS.glob("**/config.toml")})
+    runs = [sorted(p.parent for p in grid.glob("*/config.toml")) for grid in grids]
+    return [next((run for run in grid if not kernels_differ(run)), grid[0]) for grid in runs]
+
+
 def without_clock(rows, columns):
     """The rows' `columns` but the clock ones, NaN (EtE's extractor MSE) as a string so it equals itself."""
     return [{k: "nan" if row[k] != row[k] else row[k] for k in columns if k not in CLOCK_COLUMNS} for row in rows]
@@ -38,8 +47,7 @@ def without_clock(rows, columns):
 
 @pytest.mark.parametrize("run", first_run_of_each_grid(), ids=lambda p: str(p.relative_to(RESULTS)))
 def test_committed_run_is_recomputed_by_todays_code(tmp_path, run):
-    kernels, here = recorded_kernels(run), cpu_kernels()
-    different = {k: (v, here[k]) for k, v in kernels.items() if k != "cpu" and v != here[k]}
+    different = kernels_differ(run)
     if different:
         pytest.skip(f"{run.name} was trained with other floating-point kernels ({different}): bits cannot agree")
     committed = RunStore(run).read_metrics()[:GENERATIONS]

@@ -55,9 +55,10 @@ for pair in AE AE-FM FStS; do
     authors walker2d-pairs walker2d --conditions "$pair,$pair*" --set run.steps=600000 --seeds "$seed"
   done
 done
-# 4. the other environments, EtE against StS*, 5 seeds × 10^6 steps
+# 4. the other environments, EtE against StS*, 5 seeds × 10^6 steps, bipedal-hardcore last (the
+#    issue's "if time allows": at 10^6 steps, about 50 generations of its 5-episode evaluations)
 #    (EtE and StS* of a seed side by side: two experiments share a folder through the run locks)
-for env in halfcheetah racecar; do
+for env in halfcheetah racecar bipedal-hardcore; do
   for seed in 1 2 3 4 5; do
     PARALLEL=1 authors "$env" "$env" --conditions "StS*" --set run.steps=1000000 --seeds "$seed" & sts=$!
     PARALLEL=1 ete "$env" "$env" 1000000 "$seed" & ete=$!

@@ -415,6 +415,15 @@ def _listed(value: str | Iterable[Any] | None) -> str | list[Any] | None:
     return value if value is None or isinstance(value, str) else list(value)
 
 
+def claims_table(path: str | os.PathLike[str], *, allow_mixed: bool = False) -> str:
+    """The paper's claims (a)-(e) tested on the finished runs in `path`, as a markdown table with
+    one line per comparison and each claim's verdict (docs/reproduction.md#the-claims)."""
+    from evofeat.analysis.claims import claims_summary
+    from evofeat.analysis.report import analyse
+
+    return "\n".join(claims_summary(analyse(path, allow_mixed).envs))
+
+
 def report(
     path: str | os.PathLike[str],
     out: str | os.PathLike[str] | None = None,

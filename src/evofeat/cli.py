@@ -415,6 +415,9 @@ def report(
     mse_scale: Annotated[
         str, typer.Option("--mse-scale", help="MSE axis: log, linear, or auto (log where the values span decades)")
     ] = "auto",
+    claims: Annotated[
+        bool, typer.Option("--claims", help="print only the paper's claims table (markdown) and write nothing")
+    ] = False,
 ) -> None:
     """Figures (curves, mse), Mann–Whitney U tests and report.md / report.html of an experiment.
 
@@ -422,9 +425,13 @@ def report(
 
     \b
     evofeat report exps/quick --format png,pdf
+    evofeat report exps/quick --claims
     """
     from evofeat import api
 
+    if claims:
+        typer.echo(api.claims_table(folder, allow_mixed=allow_mixed))
+        return
     for path in api.report(folder, out, formats=formats, allow_mixed=allow_mixed, x=x, mse_scale=mse_scale):
         console.print(f"wrote {path}", highlight=False)
 

@@ -211,3 +211,25 @@ def test_claims_read_their_verdicts_from_the_tests(tmp_path):
     md = (write_report(tmp_path, tmp_path / "report") and (tmp_path / "report" / "report.md").read_text())
     assert "## The paper's claims" in md
     assert "| (b) With continuous training, every extractor beats EtE on Walker2D: **contradicted** | contradicted |" in md
+
+
+def test_report_claims_prints_one_line_per_comparison_with_its_numbers_and_writes_nothing(tmp_path):
+    """`evofeat report --claims`: StS* above StS in all 5 seeds gives U = 25 of the 25 pairs,
+    p = 2/252 and δ = +1 under a supported verdict; the claims no run can test are listed too."""
+    from helpers import evofeat
+
+    for seed in range(1, 6):
+        fake_run(tmp_path, "StS", seed, final=10.0 + seed, mse=2.0)
+        fake_run(tmp_path, "StS*", seed, final=100.0 + seed, mse=0.1)
+    result = evofeat("report", str(tmp_path), "--claims")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[0].startswith("| claim | verdict | comparison | medians | U | p | Cliff's δ | runs | budget |")
+    a = next(line for line in lines if line.startswith("| (a) "))
+    assert (
+        "| **supported** | StS\\* vs StS, final fitness (walker2d) | 103 vs 13 | 25 | 0.0079 | +1.00 | 5 vs 5 | 1,000 |" in a
+    )
+    assert any(line.startswith("| (d) ") and "| no runs to test it |" in line for line in lines)
+    e = next(line for line in lines if line.startswith("| (e) "))
+    assert "StS vs StS\\*, feature MSE at the end (walker2d) | 8 vs 0.4 | 25 |" in e  # mse × 4 generations
+    assert not (tmp_path / "report").exists()

@@ -144,3 +144,30 @@ def claims_markdown(envs: list) -> list[str]:
             )
     return [*lines, ""]
 
+
+
+def _escaped(text: str) -> str:
+    """Markdown would read the asterisks of StS* ... AE* as emphasis."""
+    return text.replace("*", "\\*")
+
+
+def claims_summary(envs: list) -> list[str]:
+    """The claims table of `evofeat report --claims` (and the README's): one line per comparison,
+    the claim's verdict on its first line, every claim listed even where no run can test it."""
+    lines = [
+        "| claim | verdict | comparison | medians | U | p | Cliff's δ | runs | budget |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for claim in claims(envs):
+        head = f"({claim.label}) {_escaped(claim.text)}"
+        if not claim.rows:
+            lines.append(f"| {head} | no runs to test it | | | | | | | |")
+        for i, r in enumerate(claim.rows):
+            t = r.test
+            first = (head, f"**{claim.verdict}**") if i == 0 else ("", "")
+            lines.append(
+                f"| {first[0]} | {first[1]} | {_escaped(r.a)} vs {_escaped(r.b)}, {r.measure} ({r.env}) "
+                f"| {t.median_a:.4g} vs {t.median_b:.4g} | {t.u:g} | {t.p:.2g} | {t.cliffs_delta:+.2f} "
+                f"| {t.n_a} vs {t.n_b} | {r.budget} |"
+            )
+    return lines

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Copy what the repository keeps of the grids' finished runs in OUT (config.toml, metrics.csv and
-# records.jsonl) into results/reproduction/, leaving checkpoints, buffers and traces. An unfinished
-# run is left out: without its checkpoint, a committed copy could neither resume nor be reported.
+# records.jsonl) into results/reproduction/, leaving checkpoints, buffers and traces, then refreshes
+# the pages and reports that quote them (refresh.py). An unfinished run is left out: without its
+# checkpoint, a committed copy could neither resume nor be reported.
 # A copied config.toml's run.out names the committed folder rather than this machine's OUT (run.out
 # is where the run was written, not a setting that changes its numbers).
 set -euo pipefail
@@ -22,3 +23,5 @@ PY
   done
   sed -i "s|^out = .*|out = \"results/reproduction/$(dirname "$run")\"|" "$here/$run/config.toml"
 done
+# the pages' claims and treatment tables and the committed reports, from what is committed now
+"$python" "$here/refresh.py"

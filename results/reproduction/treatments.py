@@ -2,10 +2,8 @@
 one experiment folder each, computed from whatever finished runs the folders hold.
 
     python results/reproduction/treatments.py results/reproduction/treatments
-    python results/reproduction/treatments.py --write docs/reproduction.md   # the page's copy
 
-`--write` replaces what the page holds between its BEGIN and END marks (tests/results checks
-that the page holds today's tables, so a results commit cannot leave them stale).
+(refresh.py puts them into docs/reproduction.md.)
 
 The per-folder reports (`evofeat report FOLDER`) hold the same tests; this lays them side by side,
 because the question is which treatment, if any, lets continual training beat a frozen extractor.
@@ -131,29 +129,9 @@ def drift_table(root: Path) -> list[str]:
     return [*lines, "", f"Spearman's ρ, late drift against final fitness, {spearman}"]
 
 
-BEGIN, END = "<!-- treatments.py: begin -->", "<!-- treatments.py: end -->"
-
-
 def tables(root: Path) -> str:
     return "\n".join([*table(root), "", *against_reference(root), "", *drift_table(root)])
 
 
-def write_into(page: Path, text: str) -> None:
-    """Put `text` between the page's marks, where the page has exactly one pair of them."""
-    before, begin, rest = page.read_text().partition(BEGIN)
-    _, end, after = rest.partition(END)
-    if not begin or not end:
-        raise EvofeatError(f"{page} has no {BEGIN} ... {END} block to write the tables into")
-    page.write_text(f"{before}{BEGIN}\n{text}\n{END}{after}")
-
-
 if __name__ == "__main__":
-    args = sys.argv[1:]
-    root = Path(__file__).parent / "treatments"
-    try:
-        if args[:1] == ["--write"] and len(args) == 2:
-            write_into(Path(args[1]), tables(root))
-        else:
-            print(tables(Path(args[0]) if args else root))
-    except (EvofeatError, OSError) as error:
-        sys.exit(f"treatments.py: {error}")
+    print(tables(Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).parent / "treatments"))

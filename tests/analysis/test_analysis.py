@@ -233,3 +233,14 @@ def test_report_claims_prints_one_line_per_comparison_with_its_numbers_and_write
     e = next(line for line in lines if line.startswith("| (e) "))
     assert "StS vs StS\\*, feature MSE at the end (walker2d) | 8 vs 0.4 | 25 |" in e  # mse × 4 generations
     assert not (tmp_path / "report").exists()
+
+
+def test_the_same_runs_give_the_same_figure_files_in_every_format(tmp_path):
+    """A committed report changes only where its numbers do: no creation date, no random SVG ids."""
+    for seed in range(1, 4):
+        fake_run(tmp_path / "runs", "StS", seed, final=10.0 + seed)
+        fake_run(tmp_path / "runs", "StS*", seed, final=20.0 + seed)
+    first, second = (write_report(tmp_path / "runs", tmp_path / name, formats=["png", "svg", "pdf"]) for name in "ab")
+    assert [p.name for p in first] == [p.name for p in second]
+    for a, b in zip(first, second):
+        assert a.read_bytes() == b.read_bytes(), a.name

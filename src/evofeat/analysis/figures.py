@@ -65,8 +65,14 @@ def draw_drift(env: str, grid: np.ndarray, drift: dict[str, np.ndarray], path: P
     _save(drift_figure(env, grid, drift, xlabel), path)
 
 
+# No creation date in SVG and PDF, and SVG ids from a fixed salt: the same runs give the same
+# files, so a committed report changes only where its numbers do.
+_NO_DATE = {".svg": {"Date": None}, ".pdf": {"CreationDate": None}}
+
+
 def _save(fig: Any, path: Path) -> None:
-    fig.savefig(path, dpi=DPI)
+    with _pyplot().rc_context({"svg.hashsalt": "evofeat"}):
+        fig.savefig(path, dpi=DPI, metadata=_NO_DATE.get(path.suffix))
     _pyplot().close(fig)
 
 

@@ -5,7 +5,7 @@
 - every block `<!-- claims: FOLDER -->` ... `<!-- /claims -->` of README.md and docs/*.md becomes
   `evofeat report FOLDER --claims` again;
 - every block `<!-- treatments: FOLDER -->` ... `<!-- /treatments -->` becomes treatments.py's
-  tables of FOLDER;
+  tables of FOLDER, and every `<!-- walltimes: FOLDER -->` block walltimes.py's table;
 - every committed report under results/reproduction/ (a `report/` folder beside the runs) is
   written again, in the figure formats it holds.
 
@@ -27,11 +27,12 @@ from evofeat.errors import EvofeatError
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
-BLOCK = re.compile(r"(<!-- (claims|treatments): (\S+) -->\n)(.*?)(\n<!-- /\2 -->)", re.S)
+BLOCK = re.compile(r"(<!-- (claims|treatments|walltimes): (\S+) -->\n)(.*?)(\n<!-- /\2 -->)", re.S)
 
 
-def _treatments():
-    spec = importlib.util.spec_from_file_location("treatments", HERE / "treatments.py")
+def _script(name: str):
+    """One of the scripts beside this one, as a module."""
+    spec = importlib.util.spec_from_file_location(name, HERE / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -40,7 +41,9 @@ def _treatments():
 def block_text(kind: str, folder: str) -> str:
     if kind == "claims":
         return claims_table(REPO / folder)
-    return _treatments().tables(REPO / folder)
+    if kind == "treatments":
+        return _script("treatments").tables(REPO / folder)
+    return _script("walltimes").table(REPO / folder)
 
 
 def refreshed(text: str) -> str:

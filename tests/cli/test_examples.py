@@ -15,6 +15,7 @@ import importlib.util
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -144,8 +145,10 @@ def test_every_help_example_runs(tmp_path):
 
 
 def test_every_readme_command_runs(tmp_path):
+    """From a copy of the repository's results/, as a clone's root has them: the README reports them."""
     commands = readme_commands()
     assert commands, "README.md shows no evofeat command"
+    shutil.copytree(ROOT / "results", tmp_path / "results")
     run_all(commands, tmp_path)
 
 

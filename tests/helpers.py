@@ -1,6 +1,7 @@
 """Shared by the test modules (`from helpers import ...`; tests/ is on pytest's path): the tiny
 config, running and comparing runs, and the console command as a user runs it."""
 
+import importlib.util
 import math
 import os
 import signal
@@ -162,3 +163,11 @@ def fake_run(folder, condition, seed, final, budget=FAKE_BUDGET, generations=4, 
         row["feature_drift"] = (0.1 / g if condition.endswith("*") else 0.0) if extractor else math.nan
         store.append_metrics(row)
     return store
+
+
+def load_script(path: Path):
+    """A script that is not in a package (results/reproduction/*.py), as a module."""
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

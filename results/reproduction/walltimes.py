@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections import Counter
 from datetime import datetime, timedelta
 from pathlib import Path
 
@@ -48,9 +49,7 @@ def folder_line(folder: Path) -> str | None:
     if not runs:
         return None
     records = [run_record(run) for run in runs]
-    made = {}
-    for _, _, what in records:
-        made[what] = made.get(what, 0) + 1
+    made = Counter(what for _, _, what in records)
     total = sum(seconds for _, seconds, _ in records)
     by = ", ".join(f"{what} ({n})" for what, n in sorted(made.items()))
     return f"| {folder.name} | {len(runs)} | {by} | {total / 60:.1f} run-min | {spans([r[:2] for r in records])} |"

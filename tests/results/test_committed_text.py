@@ -5,22 +5,19 @@ tables of results/reproduction/treatments.py) is what results/reproduction/refre
 from the committed runs. A results commit that does not refresh them fails here instead of
 leaving stale numbers in the docs."""
 
-import importlib.util
 from pathlib import Path
 
 import pytest
 
 from evofeat.analysis.report import analyse, markdown
+from helpers import load_script
 
 REPO = Path(__file__).resolve().parents[2]
 HEADER = "# evofeat report: "
 
 
 def load_refresh():
-    spec = importlib.util.spec_from_file_location("refresh", REPO / "results" / "reproduction" / "refresh.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(REPO / "results" / "reproduction" / "refresh.py")
 
 
 @pytest.mark.parametrize("report", sorted((REPO / "results").glob("**/report.md")), ids=lambda p: str(p.parent.relative_to(REPO)))

@@ -3,20 +3,18 @@ those of the runs' best post-evaluated fitness and end-of-budget extractor error
 has them."""
 
 import csv
-import importlib.util
 import re
 from pathlib import Path
 
 import numpy as np
 
+from helpers import load_script
+
 ROOT = Path(__file__).resolve().parents[2] / "results" / "reproduction"
 
 
-def load_script():
-    spec = importlib.util.spec_from_file_location("treatments", ROOT / "treatments.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def load_treatments():
+    return load_script(ROOT / "treatments.py")
 
 
 def last_rows(folder: Path, condition: str) -> list[dict]:
@@ -26,7 +24,7 @@ def last_rows(folder: Path, condition: str) -> list[dict]:
 
 
 def test_each_committed_treatment_has_a_row_with_its_runs_medians():
-    script = load_script()
+    script = load_treatments()
     present = [name for name in script.TREATMENTS if (ROOT / "treatments" / name).is_dir()]
     assert present, "no treatment folder is committed"
     lines = script.table(ROOT / "treatments")
@@ -42,7 +40,7 @@ def test_each_committed_treatment_has_a_row_with_its_runs_medians():
 
 
 def test_each_condition_is_tested_against_the_authors_treatment_on_its_runs_medians():
-    script = load_script()
+    script = load_treatments()
     present = [name for name in script.TREATMENTS if (ROOT / "treatments" / name).is_dir()]
     lines = script.against_reference(ROOT / "treatments")
     if "raw5" not in present:
@@ -59,7 +57,7 @@ def test_each_condition_is_tested_against_the_authors_treatment_on_its_runs_medi
 
 
 def test_drift_table_counts_every_star_run_and_its_drifts_are_the_runs_own():
-    script = load_script()
+    script = load_treatments()
     present = [name for name in script.TREATMENTS if (ROOT / "treatments" / name).is_dir()]
     lines = script.drift_table(ROOT / "treatments")
     runs = 0

@@ -43,7 +43,18 @@ done
 #    for both twins. EtE has no extractor: the authors' EtE is evorobotpy2's, which normalises the
 #    observation with running statistics and has no ×5, so its runs say so per run in the same folder.
 authors() { grid "$1" "presets/authors/$2.toml" "${@:3}"; }
-main() { authors walker2d-main walker2d --conditions "StS,StS*" --set run.steps=2000000 --seeds "$1"; }
+main() { from_treatment "$1" && authors walker2d-main walker2d --conditions "StS,StS*" --set run.steps=2000000 --seeds "$1"; }
+#    A seed whose raw × 5 treatment runs (this config at 600,000 steps) still have their checkpoints
+#    here starts from copies of them: the experiment raises their budget and they go on, with the
+#    numbers of 2,000,000-step runs (docs/design.md#experiments), 600,000 steps each sooner.
+from_treatment() {
+  local name
+  for name in "walker2d-StS-s$1" "walker2d-StS-star-s$1"; do
+    if [ -d "$out/treatments/raw5/$name/checkpoint" ] && [ ! -e "$out/walker2d-main/$name" ]; then
+      mkdir -p "$out/walker2d-main" && cp -r "$out/treatments/raw5/$name" "$out/walker2d-main/$name"
+    fi
+  done
+}
 ete() {  # folder, env, steps, seeds: two EtE runs side by side
   authors "$1" "$2" --conditions EtE --set run.steps="$3" --seeds "$4" --set policy.input=running --set policy.input_scale=1
 }

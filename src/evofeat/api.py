@@ -17,7 +17,7 @@ from rich.console import Console
 
 from evofeat import messages
 from evofeat.agent import Agent
-from evofeat.config import Config, changed_settings, did_you_mean, load_config, results_neutral, setting_key
+from evofeat.config import SAME_RUN_IGNORES, Config, changed_settings, did_you_mean, load_config, setting_key
 from evofeat.console.progress import ExperimentProgress, TrainingProgress
 from evofeat.errors import EvofeatError
 from evofeat.messages import command, count
@@ -36,7 +36,6 @@ if TYPE_CHECKING:  # torch, the trainer and pandas are imported where used: `evo
 ConfigSource = Union[str, os.PathLike, Mapping[str, Any], None]
 ExistOk = Literal[False, "resume", "restart"]
 # what a run may differ in from the call that continues it with exist_ok="resume"
-NOT_COMPARED = results_neutral("steps")
 Progress = Union[bool, Console]  # True: print progress to stdout; a Console: print there
 # callback(run, row) after every generation (row: its metrics.csv row); False stops the run there
 Callback = Callable[["Run", dict[str, Any]], Any]
@@ -191,7 +190,7 @@ def train(
 def _resume_as_called(path: Path, config: Config, progress: Progress) -> Run:
     """train(exist_ok="resume") on a run that exists: the run, continued, if it is the one asked for."""
     made = RunStore.open(path).load_config()
-    changed = changed_settings(made, config, NOT_COMPARED)
+    changed = changed_settings(made, config, SAME_RUN_IGNORES)
     if changed:
         raise EvofeatError(
             f"{path} was trained with other settings ({'; '.join(changed)}): use them, exist_ok='restart' "
@@ -239,7 +238,7 @@ def resume(
                 "give a larger one (a run cannot be shortened)"
             )
         if config.run.steps != recorded.run.steps:
-            store.save_config(recorded.model_copy(update={"run": recorded.run.model_copy(update={"steps": config.run.steps})}))
+            store.raise_budget(config.run.steps)
         if trainer.tally.stopped_early:
             out.print(f"{store.path} already finished, stopped early after generation {trainer.es.generation}: "
                       f"{trainer.tally.early_stop['reason']} (raise steps to go on)", highlight=False)
@@ -362,7 +361,8 @@ def experiment(
     """Train every env × condition × seed of a grid into `out`, one folder per run; called again,
     it skips finished runs and resumes the others. `config` may carry an [experiment] table
     (conditions, seeds, envs); `conditions` ("EtE,StS*" or a list) and `seeds` ("1-5" or a list)
-    replace it. `parallel_runs` runs train at once with `workers_per_run` workers each. Failed runs
+    replace it. A budget above an existing run's raises its budget: it goes on from where it ended.
+    `parallel_runs` runs train at once with `workers_per_run` workers each. Failed runs
     leave RUN/error.txt and the others go on: check each Run's status."""
     from evofeat.experiments.grid import plan_experiment
     from evofeat.experiments.local import run_at_once, run_experiment
@@ -381,6 +381,11 @@ def experiment(
         + (f"; {parallel_runs} at once with {count(workers, 'worker')} each" if parallel_runs > 1 else ""),
         highlight=False,
     )
+    if plan.raised:
+        console.print(
+            f"raised the budget to {plan.configs[0].run.steps:,} steps, going on from where they ended: {', '.join(plan.raised)}",
+            highlight=False,
+        )
     for config in {(c.run.env, c.run.condition): c for c in plan.configs}.values():
         for note in budget_notes(config):
             console.print(f"{config.run.env} {config.run.condition}: {note}", highlight=False)

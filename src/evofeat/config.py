@@ -465,8 +465,8 @@ def results_neutral(*run_keys: str) -> dict[str, Any]:
     return {"parallel": True, "log": True, "run": {"out", *run_keys}}
 
 
-# An experiment folder takes a run made under other values of these alone.
-RESULTS_NEUTRAL = results_neutral()
+# An existing run is the one asked for when it differs in these alone (a larger budget raises its own).
+SAME_RUN_IGNORES = results_neutral("steps")
 # A checkpoint may be resumed under another budget, early-stop rules, traces and checkpoint times.
 RESUME_NEUTRAL = results_neutral("steps", "trace", "pretrain_checkpoint_s", "checkpoint_s", "stop_fitness", "stop_patience")
 # [features] keys that pre-training never reads: a condition and its * twin share a pre-training
@@ -483,7 +483,7 @@ def differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
 
 def changed_settings(made: Config, asked: Config, ignored: dict[str, Any]) -> list[str]:
     """differences() of a run's recorded settings and the ones asked for, leaving out `ignored`
-    (a model_dump exclude: RESULTS_NEUTRAL, say)."""
+    (a model_dump exclude: SAME_RUN_IGNORES, say)."""
     return differences(made.model_dump(exclude=ignored), asked.model_dump(exclude=ignored))
 
 

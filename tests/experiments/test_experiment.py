@@ -160,6 +160,31 @@ def test_experiment_resumes_skips_finished_runs_and_records_failures(tmp_path, e
         plan_experiment(experiment_file, out, sets=["es.sample_size=4"])
 
 
+def test_a_larger_budget_extends_finished_runs_to_the_numbers_of_a_run_given_it_from_the_start(tmp_path, experiment_file):
+    import evofeat
+
+    def metrics(folder):
+        rows = RunStore(folder / "walker2d-StS-star-s1").read_metrics()
+        return [{k: v for k, v in row.items() if k not in CLOCK_COLUMNS} for row in rows]
+
+    out, straight = tmp_path / "exp", tmp_path / "straight"
+    evofeat.experiment(experiment_file, out=out, conditions="StS*", seeds="1", progress=False)
+    shorter = metrics(out)
+    said = io.StringIO()
+    evofeat.experiment(experiment_file, out=out, conditions="StS*", seeds="1", overrides={"run.steps": 2400},
+                       progress=Console(file=said, width=300))
+    assert "raised the budget to 2,400 steps, going on from where they ended: walker2d-StS-star-s1" in said.getvalue()
+    evofeat.experiment(experiment_file, out=straight, conditions="StS*", seeds="1", overrides={"run.steps": 2400}, progress=False)
+    extended = metrics(out)
+    assert len(extended) > len(shorter) and extended[: len(shorter)] == shorter
+    np.testing.assert_equal(extended, metrics(straight))
+    assert RunStore.open(out / "walker2d-StS-star-s1").load_config().run.steps == 2400
+
+    with pytest.raises(EvofeatError, match="has a budget of 2,400 steps, above the 1,200 asked now"):
+        plan_experiment(experiment_file, out, "StS*", "1")
+    assert RunStore.open(out / "walker2d-StS-star-s1").load_config().run.steps == 2400
+
+
 def test_cached_pretraining_gives_the_same_run_and_serves_the_star_twin(tmp_path, tiny_config, monkeypatch):
     cache = PretrainedCache(tmp_path / "pretrained")
 

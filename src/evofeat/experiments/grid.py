@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from evofeat.config import (
-    RESULTS_NEUTRAL,
+    SAME_RUN_IGNORES,
     Condition,
     Config,
     build_config,
@@ -164,6 +164,7 @@ class Plan:
     grid: Grid
     configs: list[Config]
     stores: list[RunStore]
+    raised: list[str]  # the existing runs whose budget this invocation raised: they go on from where they ended
 
     def states(self) -> list[RunState]:
         return [read_run(store.path) for store in self.stores]
@@ -178,23 +179,35 @@ def plan_experiment(
     sets: list[str] | None = None,
 ) -> Plan:
     """Validate every run's config, then create the run directories that do not exist yet (so
-    `status` lists every planned run) and check that existing ones were made with the same settings."""
+    `status` lists every planned run) and check that existing ones were made with the same settings.
+    A larger budget than an existing run's raises it, so that a grid can be extended."""
     out = Path(out)
     base, grid = load_experiment(path, conditions, seeds, overrides, sets)
     configs = run_configs(base, grid, out)
     for config in {(c.run.env, c.condition.uses_extractor): c for c in configs}.values():
         check_runnable(config)
     dirs = [out / run_name(config) for config in configs]
+    raised = []
     for config, run_dir in zip(configs, dirs):
         if (run_dir / "config.toml").is_file():
             made = RunStore.open(run_dir).load_config()
-            changed = changed_settings(made, config, RESULTS_NEUTRAL)
+            changed = changed_settings(made, config, SAME_RUN_IGNORES)
             if changed:
                 raise EvofeatError(
                     f"{run_dir} was started with other settings ({'; '.join(changed)}): "
                     "use another --out or the same settings"
                 )
-    return Plan(out, grid, configs, [_created(d, c) for c, d in zip(configs, dirs)])
+            if made.run.steps > config.run.steps:
+                raise EvofeatError(
+                    f"{run_dir} has a budget of {made.run.steps:,} steps, above the {config.run.steps:,} asked now "
+                    f"(a run cannot be shortened): use another --out or --set run.steps={made.run.steps}"
+                )
+            if made.run.steps < config.run.steps:
+                raised.append(run_dir)
+    for run_dir, config in zip(dirs, configs):  # only once every existing run has been checked
+        if run_dir in raised:
+            RunStore.open(run_dir).raise_budget(config.run.steps)
+    return Plan(out, grid, configs, [_created(d, c) for c, d in zip(configs, dirs)], [d.name for d in raised])
 
 
 def _created(run_dir: Path, config: Config) -> RunStore:

@@ -145,6 +145,12 @@ class RunStore:
             tmp.write_text(tomli_w.dumps(config.to_toml_dict()))
             os.replace(tmp, self.config_path)
 
+    def raise_budget(self, steps: int) -> None:
+        """Record a larger budget in config.toml: the run goes on from where it ended, with the
+        numbers of a run given that budget from the start (the budget decides only where it stops)."""
+        made = self.load_config()
+        self.save_config(made.model_copy(update={"run": made.run.model_copy(update={"steps": steps})}))
+
     @classmethod
     def open(cls, path: str | os.PathLike[str]) -> RunStore:
         store = cls(path)

@@ -2,8 +2,8 @@
 
     python results/reproduction/refresh.py
 
-- every block `<!-- claims: FOLDER -->` ... `<!-- /claims -->` of README.md and docs/*.md becomes
-  `evofeat report FOLDER --claims` again;
+- every block `<!-- claims: FOLDER [FOLDER ...] -->` ... `<!-- /claims -->` of README.md and
+  docs/*.md becomes `evofeat report FOLDER [FOLDER ...] --claims` again;
 - every block `<!-- treatments: FOLDER -->` ... `<!-- /treatments -->` becomes treatments.py's
   tables of FOLDER, and every `<!-- walltimes: FOLDER -->` block walltimes.py's table;
 - every committed report under results/reproduction/ (a `report/` folder beside the runs) is
@@ -27,7 +27,7 @@ from evofeat.errors import EvofeatError
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
-BLOCK = re.compile(r"(<!-- (claims|treatments|walltimes): (\S+) -->\n)(.*?)(\n<!-- /\2 -->)", re.S)
+BLOCK = re.compile(r"(<!-- (claims|treatments|walltimes): (\S+(?: \S+)*) -->\n)(.*?)(\n<!-- /\2 -->)", re.S)
 
 
 def _script(name: str):
@@ -38,9 +38,11 @@ def _script(name: str):
     return module
 
 
-def block_text(kind: str, folder: str) -> str:
+def block_text(kind: str, folders: str) -> str:
+    """A block's text; a claims block may name several folders, the others one."""
     if kind == "claims":
-        return claims_table(REPO / folder)
+        return claims_table(*(REPO / folder for folder in folders.split()))
+    folder = folders
     if kind == "treatments":
         return _script("treatments").tables(REPO / folder)
     return _script("walltimes").table(REPO / folder)

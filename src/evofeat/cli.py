@@ -325,7 +325,7 @@ def experiment(
 
     \b
     evofeat experiment presets/experiments/quick-walker2d.toml --out exps/quick
-    evofeat experiment presets/paper/walker2d.toml --conditions EtE,StS* --seeds 1-10 --parallel-runs 4 --out exp
+    evofeat experiment presets/paper/walker2d.toml --conditions EtE,StS* --seeds 1-10 --parallel-runs 4 --out exps/paper
     evofeat experiment presets/paper/walker2d.toml --dry-run
     """
     from evofeat import api
@@ -405,7 +405,7 @@ def status(folder: Annotated[Path, typer.Argument(help="experiment folder, or on
 
 @app.command()
 def report(
-    folder: Annotated[Path, typer.Argument(help="experiment folder")],
+    folders: Annotated[list[Path], typer.Argument(help="experiment folder (several only with --claims)", show_default=False)],
     out: Annotated[Optional[Path], typer.Option(help="report folder (default: FOLDER/report)")] = None,
     allow_mixed: Annotated[bool, typer.Option(help="accept runs of one environment with different budgets")] = False,
     x: Annotated[
@@ -416,23 +416,30 @@ def report(
         str, typer.Option("--mse-scale", help="MSE axis: log, linear, or auto (log where the values span decades)")
     ] = "auto",
     claims: Annotated[
-        bool, typer.Option("--claims", help="print only the paper's claims table (markdown) and write nothing")
+        bool, typer.Option("--claims", help="print only the paper's claims table (markdown) of the folders and write nothing")
     ] = False,
 ) -> None:
     """Figures (curves, mse), Mann–Whitney U tests and report.md / report.html of an experiment.
+    With --claims, the claims table of one or more experiments (a main grid, extractor pairs,
+    other environments): each folder is analysed on its own and a claim gathers their rows.
 
     Example:
 
     \b
     evofeat report exps/quick --format png,pdf
     evofeat report exps/quick --claims
+    evofeat report exps/paper exps/quick --claims
     """
     from evofeat import api
 
     if claims:
-        typer.echo(api.claims_table(folder, allow_mixed=allow_mixed))
+        typer.echo(api.claims_table(*folders, allow_mixed=allow_mixed))
         return
-    for path in api.report(folder, out, formats=formats, allow_mixed=allow_mixed, x=x, mse_scale=mse_scale):
+    if len(folders) > 1:
+        raise EvofeatError(
+            f"report writes one folder's report, got {len(folders)} folders: give one, or add --claims for their claims table"
+        )
+    for path in api.report(folders[0], out, formats=formats, allow_mixed=allow_mixed, x=x, mse_scale=mse_scale):
         console.print(f"wrote {path}", highlight=False)
 
 

@@ -11,7 +11,7 @@ from evofeat.analysis.report import analyse, mse_at, paper_tested, write_report
 from evofeat.analysis.statistics import bootstrap_mean_band, compare, step_curve
 from evofeat.errors import EvofeatError
 from evofeat.rundir.runs import read_run
-from helpers import FAKE_BUDGET, fake_run
+from helpers import FAKE_BUDGET, assert_one_line_error, fake_run
 
 # -- statistics -----------------------------------------------------------------------------------
 
@@ -233,6 +233,33 @@ def test_report_claims_prints_one_line_per_comparison_with_its_numbers_and_write
     e = next(line for line in lines if line.startswith("| (e) "))
     assert "StS vs StS\\*, feature MSE at the end (walker2d) | 8 vs 0.4 | 25 |" in e  # mse × 4 generations
     assert not (tmp_path / "report").exists()
+
+
+def test_claims_of_several_folders_gather_each_claims_rows_and_read_the_verdict_from_all(tmp_path):
+    """A main grid (StS, StS*) and a pairs grid (AE, AE*) at another budget: (a) holds StS*'s row
+    from the first folder (supported) and AE*'s from the second (tied: open), so (a) is open; a
+    folder that cannot test a claim adds no row to it."""
+    from helpers import evofeat
+
+    main, pairs = tmp_path / "main", tmp_path / "pairs"
+    for seed in range(1, 6):
+        fake_run(main, "StS", seed, final=10.0 + seed, mse=2.0)
+        fake_run(main, "StS*", seed, final=100.0 + seed, mse=0.1)
+        fake_run(pairs, "AE", seed, final=1.0 + seed, budget=500, mse=0.3)
+        fake_run(pairs, "AE*", seed, final=1.0 + seed, budget=500, mse=0.1)
+    result = evofeat("report", main, pairs, "--claims")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    a = [line for line in lines if "final fitness" in line and "(walker2d)" in line and "vs EtE" not in line]
+    assert a[0].startswith("| (a) ") and "| **not supported at this budget** | StS\\* vs StS, final fitness" in a[0]
+    assert a[0].endswith("| 5 vs 5 | 1,000 |") and a[1].startswith("|  |  | AE\\* vs AE, final fitness")
+    assert a[1].endswith("| 5 vs 5 | 500 |")
+    e = [line for line in lines if "feature MSE at the end" in line]
+    assert len(e) == 2 and e[0].startswith("| (e) ") and "**supported**" in e[0]
+    assert result.stdout.count("(c) StS\\* is the best") == 1
+    assert len(lines) == 2 + 2 + 1 + 1 + 1 + 2  # header; (a) 2 rows, (b) none, (c) 1, (d) none, (e) 2
+
+    assert_one_line_error(evofeat("report", main, pairs), "got 2 folders", "--claims")
 
 
 def test_the_same_runs_give_the_same_figure_files_in_every_format(tmp_path):

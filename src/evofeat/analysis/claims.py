@@ -117,6 +117,14 @@ def claims(envs: list) -> list[Claim]:
     ]
 
 
+def merged(reports: list[list[Claim]]) -> list[Claim]:
+    """Claims (a)-(e) with the rows of every report's claims, in order: the grids of a
+    reproduction (a main grid, extractor pairs, other environments) each test part of a claim at
+    their own budget, and a claim's verdict is read from all of them."""
+    return [Claim(first.label, first.text, [row for found in reports for row in found[i].rows])
+            for i, first in enumerate(reports[0])]
+
+
 def claims_markdown(envs: list) -> list[str]:
     """The claims table of a report page, with one line per comparison."""
     found = claims(envs)
@@ -145,20 +153,19 @@ def claims_markdown(envs: list) -> list[str]:
     return [*lines, ""]
 
 
-
 def _escaped(text: str) -> str:
     """Markdown would read the asterisks of StS* ... AE* as emphasis."""
     return text.replace("*", "\\*")
 
 
-def claims_summary(envs: list) -> list[str]:
+def claims_summary(found: list[Claim]) -> list[str]:
     """The claims table of `evofeat report --claims` (and the README's): one line per comparison,
     the claim's verdict on its first line, every claim listed even where no run can test it."""
     lines = [
         "| claim | verdict | comparison | medians | U | p | Cliff's δ | runs | budget |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for claim in claims(envs):
+    for claim in found:
         head = f"({claim.label}) {_escaped(claim.text)}"
         if not claim.rows:
             lines.append(f"| {head} | no runs to test it | | | | | | | |")

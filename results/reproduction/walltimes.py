@@ -5,8 +5,12 @@ time, so a day's span is about half its sum).
 
     python results/reproduction/walltimes.py results/reproduction/treatments
 
-A run's start is the time of its records.jsonl's first line, its length the last wall_time of its
-metrics.csv (a resumed run's wall_time goes on from its checkpoint, so it is still the run's own).
+A run's length is the last wall_time of its metrics.csv (a resumed run's wall_time goes on from its
+checkpoint, so it is still the run's own). Each line of its records.jsonl is a process that trained
+it, from the time on that line; a line that names the generation it went on from (from_generation)
+gives that process's share of the wall_time, from there to the next line's generation, so a run
+resumed days later counts on each day for what it trained then. A run whose record lines predate
+from_generation counts as one stretch from its first line.
 """
 
 from __future__ import annotations
@@ -22,17 +26,23 @@ from evofeat.rundir.runs import read_run
 from evofeat.rundir.store import RunStore
 
 
-def run_record(run: Path) -> tuple[datetime, float, str]:
-    """When the run started, how many seconds it trained, and the commit and torch kernels of the
-    process that trained it."""
-    first = json.loads((run / RECORDS_FILE).read_text().splitlines()[0])
-    start = datetime.strptime(first["time"], "%Y-%m-%dT%H:%M:%S%z")
-    made = f"{(first.get('git_commit') or '?')[:7]} {first.get('torch_cpu_capability', '?')}"
-    return start, float(RunStore(run).read_metrics()[-1]["wall_time"]), made
+def run_record(run: Path) -> tuple[list[tuple[datetime, float]], float, str]:
+    """The stretches (start, seconds) its processes trained the run, how many seconds it trained
+    in all, and the commit and torch kernels of the process that started it."""
+    lines = [json.loads(line) for line in (run / RECORDS_FILE).read_text().splitlines()]
+    starts = [datetime.strptime(line["time"], "%Y-%m-%dT%H:%M:%S%z") for line in lines]
+    wall = [0.0] + [float(row["wall_time"]) for row in RunStore(run).read_metrics()]  # wall[g]: after generation g
+    made = f"{(lines[0].get('git_commit') or '?')[:7]} {lines[0].get('torch_cpu_capability', '?')}"
+    if not all("from_generation" in line for line in lines):
+        return [(starts[0], wall[-1])], wall[-1], made
+    ends = [line["from_generation"] for line in lines[1:]] + [len(wall) - 1]
+    stretches = [(start, wall[end] - wall[line["from_generation"]]) for start, line, end in zip(starts, lines, ends)]
+    return stretches, wall[-1], made
 
 
 def spans(times: list[tuple[datetime, float]]) -> str:
-    """First start to last end, per day: a grid goes on across machines, a day's span is one's."""
+    """First start to last end of the stretches (start, seconds), per day: a grid goes on across
+    machines, a day's span is one's."""
     days: dict[str, list[tuple[datetime, float]]] = {}
     for start, seconds in times:
         days.setdefault(f"{start:%Y-%m-%d}", []).append((start, seconds))
@@ -52,7 +62,8 @@ def folder_line(folder: Path) -> str | None:
     made = Counter(what for _, _, what in records)
     total = sum(seconds for _, seconds, _ in records)
     by = ", ".join(f"{what} ({n})" for what, n in sorted(made.items()))
-    return f"| {folder.name} | {len(runs)} | {by} | {total / 60:.1f} run-min | {spans([r[:2] for r in records])} |"
+    stretches = [stretch for run_stretches, _, _ in records for stretch in run_stretches]
+    return f"| {folder.name} | {len(runs)} | {by} | {total / 60:.1f} run-min | {spans(stretches)} |"
 
 
 def table(root: Path) -> str:

@@ -147,9 +147,11 @@ def test_version_and_the_records_of_who_trained_a_run(tmp_path):
     assert shown.returncode == 0 and shown.stdout.strip() == f"evofeat {__version__}"
     assert evofeat("train", "--steps", 100, "--out", tmp_path, *TINY).returncode == 0
     run = tmp_path / "walker2d-EtE-s1"
+    trained = len(RunStore(run).read_metrics())
     assert evofeat("resume", run, "--steps", 400, "--backend", "serial").returncode == 0
     records = [json.loads(line) for line in (run / "records.jsonl").read_text().splitlines()]
     assert [r["action"] for r in records] == ["train", "resume"]
+    assert [r["from_generation"] for r in records] == [0, trained]  # each process's share of wall_time
     for r in records:
         assert r["evofeat"] == __version__ and r["torch"] and r["pybullet"] and r["numpy"] and r["host"]
         assert "--steps" in r["command"]

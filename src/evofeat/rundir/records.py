@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from evofeat._version import __version__
-from evofeat.rundir.store import writing
+from evofeat.rundir.store import RunStore, writing
 
 LIBRARIES = ("numpy", "torch", "pybullet", "gymnasium", "ray")
 RECORDS_FILE = "records.jsonl"
@@ -65,10 +65,14 @@ def cpu_kernels() -> dict[str, str | None]:
 
 
 def record(run_dir: str | Path, action: str) -> None:
-    """Append this process's record: what it did (train, resume, experiment), when, where, with what."""
+    """Append this process's record: what it did (train, resume, experiment), when, where, with
+    what, and the checkpoint's generation it goes on from (0: from the start), so that each
+    process's share of the run's wall_time is known."""
+    store = RunStore(run_dir)
     entry = {
         "action": action,
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "from_generation": store.checkpoint_generation() if store.has_checkpoint() else 0,
         "host": socket.gethostname(),
         "command": sys.argv,
         "evofeat": __version__,

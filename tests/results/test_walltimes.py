@@ -1,0 +1,44 @@
+"""results/reproduction/walltimes.py: a run resumed on another day counts on each day for what its
+process trained then, read from the generation each records.jsonl line went on from."""
+
+import json
+from datetime import datetime, timezone
+from pathlib import Path
+
+from evofeat.config import load_config
+from evofeat.rundir.records import RECORDS_FILE
+from evofeat.rundir.store import METRICS_COLUMNS, RunStore
+from helpers import load_script
+
+walltimes = load_script(Path(__file__).resolve().parents[2] / "results" / "reproduction" / "walltimes.py")
+
+
+def run_with_records(folder: Path, walls: list[float], records: list[dict]) -> Path:
+    config = load_config(None, {("run", "condition"): "StS", ("run", "steps"): 10 * len(walls)})
+    store = RunStore.create(folder / "walker2d-StS-s1", config)
+    for g, wall in enumerate(walls, start=1):
+        store.append_metrics({**{k: 0.0 for k in METRICS_COLUMNS}, "generation": g, "steps": 10 * g, "wall_time": wall})
+    lines = [{"git_commit": "abcdef0123", "torch_cpu_capability": "AVX2", **r} for r in records]
+    (store.path / RECORDS_FILE).write_text("".join(json.dumps(line) + "\n" for line in lines))
+    return store.path
+
+
+def test_a_resumed_run_counts_each_process_for_the_generations_it_trained(tmp_path):
+    run = run_with_records(tmp_path / "grid", [60.0, 120.0, 180.0, 300.0], [
+        {"time": "2026-12-20T10:00:00+0000", "from_generation": 0},
+        {"time": "2026-12-21T09:00:00+0000", "from_generation": 2},  # went on after generation 2
+    ])
+    stretches, total, made = walltimes.run_record(run)
+    utc = timezone.utc
+    assert stretches == [(datetime(2026, 12, 20, 10, tzinfo=utc), 120.0), (datetime(2026, 12, 21, 9, tzinfo=utc), 180.0)]
+    assert (total, made) == (300.0, "abcdef0 AVX2")
+    assert walltimes.folder_line(tmp_path / "grid") == (
+        "| grid | 1 | abcdef0 AVX2 (1) | 5.0 run-min | 2026-12-20 10:00–10:02 (2.0 min); 2026-12-21 09:00–09:03 (3.0 min) |"
+    )
+
+
+def test_records_without_the_generation_count_as_one_stretch_from_the_first(tmp_path):
+    run = run_with_records(tmp_path / "grid", [60.0, 90.0], [
+        {"time": "2026-12-20T10:00:00+0000"}, {"time": "2026-12-21T09:00:00+0000"},
+    ])
+    assert walltimes.run_record(run)[0] == [(datetime(2026, 12, 20, 10, tzinfo=timezone.utc), 90.0)]

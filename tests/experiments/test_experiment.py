@@ -185,6 +185,15 @@ def test_a_larger_budget_extends_finished_runs_to_the_numbers_of_a_run_given_it_
     assert RunStore.open(out / "walker2d-StS-star-s1").load_config().run.steps == 2400
 
 
+def test_runs_at_once_start_no_process_for_a_finished_grid(tmp_path, experiment_file, monkeypatch):
+    plan = plan_experiment(experiment_file, tmp_path / "exp", "EtE", "1")
+    run_experiment(plan, quiet_progress(plan))
+    started = []
+    monkeypatch.setattr(experiment_local, "start_without_main", started.append)
+    states = experiment_local.run_at_once(plan, 2, quiet_progress(plan), poll_s=0.01)
+    assert started == [] and [s.status for s in states] == ["finished"]
+
+
 def test_cached_pretraining_gives_the_same_run_and_serves_the_star_twin(tmp_path, tiny_config, monkeypatch):
     cache = PretrainedCache(tmp_path / "pretrained")
 

@@ -55,7 +55,9 @@ def run_at_once(plan: Plan, processes: int, progress: ExperimentProgress, poll_s
     and the run locks give every run to exactly one of them. A run's numbers do not depend on which
     process trains it or on its worker count. SIGINT or SIGTERM here stops them all cleanly."""
     context = mp.get_context("spawn")  # pybullet and torch must not be forked
-    started = [context.Process(target=_take_runs, args=(plan,), daemon=False) for _ in range(processes)]
+    left = sum(state.status not in ("finished", "running") for state in plan.states())
+    # no more processes than runs to take: a finished grid started again returns at once
+    started = [context.Process(target=_take_runs, args=(plan,), daemon=False) for _ in range(min(processes, left))]
     for process in started:
         start_without_main(process)
     try:

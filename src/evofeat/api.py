@@ -422,14 +422,16 @@ def _listed(value: str | Iterable[Any] | None) -> str | list[Any] | None:
 
 def claims_table(*paths: str | os.PathLike[str], allow_mixed: bool = False) -> str:
     """The paper's claims (a)-(e) tested on the finished runs in `paths` (experiment folders,
-    each analysed on its own, a claim's rows gathered from all), as a markdown table with one
-    line per comparison and each claim's verdict (docs/reproduction.md#the-claims)."""
+    each analysed on its own, a claim's rows gathered from all and, with several, named by their
+    folder's name), as a markdown table with one line per comparison and each claim's verdict
+    (docs/reproduction.md#the-claims)."""
     from evofeat.analysis.claims import claims, claims_summary, merged
     from evofeat.analysis.report import analyse
 
     if not paths:
         raise EvofeatError("claims_table needs at least one experiment folder")
-    return "\n".join(claims_summary(merged([claims(analyse(path, allow_mixed).envs) for path in paths])))
+    found = [(Path(path).name, claims(analyse(path, allow_mixed).envs)) for path in paths]
+    return "\n".join(claims_summary(merged(found)))
 
 
 def report(

@@ -250,9 +250,10 @@ def test_claims_of_several_folders_gather_each_claims_rows_and_read_the_verdict_
     result = evofeat("report", main, pairs, "--claims")
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
-    a = [line for line in lines if "final fitness" in line and "(walker2d)" in line and "vs EtE" not in line]
-    assert a[0].startswith("| (a) ") and "| **not supported at this budget** | StS\\* vs StS, final fitness" in a[0]
-    assert a[0].endswith("| 5 vs 5 | 1,000 |") and a[1].startswith("|  |  | AE\\* vs AE, final fitness")
+    a = [line for line in lines if "final fitness" in line and "(walker2d, " in line and "vs EtE" not in line]
+    assert a[0].startswith("| (a) Every \\* condition beats its frozen twin on Walker2D |")
+    assert "| **not supported at this budget** | StS\\* vs StS, final fitness (walker2d, main)" in a[0]
+    assert a[0].endswith("| 5 vs 5 | 1,000 |") and a[1].startswith("|  |  | AE\\* vs AE, final fitness (walker2d, pairs)")
     assert a[1].endswith("| 5 vs 5 | 500 |")
     e = [line for line in lines if "feature MSE at the end" in line]
     assert len(e) == 2 and e[0].startswith("| (e) ") and "**supported**" in e[0]

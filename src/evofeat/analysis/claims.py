@@ -11,7 +11,7 @@ the paper's 5·10^7 steps and 10 replications.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -117,12 +117,18 @@ def claims(envs: list) -> list[Claim]:
     ]
 
 
-def merged(reports: list[list[Claim]]) -> list[Claim]:
-    """Claims (a)-(e) with the rows of every report's claims, in order: the grids of a
-    reproduction (a main grid, extractor pairs, other environments) each test part of a claim at
-    their own budget, and a claim's verdict is read from all of them."""
-    return [Claim(first.label, first.text, [row for found in reports for row in found[i].rows])
-            for i, first in enumerate(reports[0])]
+def merged(reports: list[tuple[str, list[Claim]]]) -> list[Claim]:
+    """Claims (a)-(e) with the rows of every report's claims ((its name, its claims)), in
+    order: the grids of a reproduction (a main grid, extractor pairs, other environments) each test
+    part of a claim at their own budget, and a claim's verdict is read from all of them. With more
+    than one report, a row's environment names its report too."""
+    named = len(reports) > 1
+    return [
+        Claim(claim.label, claim.text, [
+            replace(row, env=f"{row.env}, {name}") if named else row for name, found in reports for row in found[i].rows
+        ])
+        for i, claim in enumerate(reports[0][1])
+    ]
 
 
 def claims_markdown(envs: list) -> list[str]:

@@ -148,9 +148,12 @@ def wait_for(predicate, timeout=120.0):
 FAKE_BUDGET = 1000
 
 
-def fake_run(folder, condition, seed, final, budget=FAKE_BUDGET, generations=4, mse=0.5, reached=1.0, counts="all"):
+def fake_run(
+    folder, condition, seed, final, budget=FAKE_BUDGET, generations=4, mse=0.5, reached=1.0, counts="all", wall_times=None
+):
     """A run directory that got to `reached` of its budget (of `counts` steps, run.budget_counts),
-    its best fitness so far climbing linearly to `final`."""
+    its best fitness so far climbing linearly to `final`; `wall_times`: each generation's wall_time
+    (default 0)."""
     settings = {("run", "condition"): condition, ("run", "seed"): seed, ("run", "steps"): budget}
     config = load_config(None, {**settings, ("run", "budget_counts"): counts})
     store = RunStore.create(folder / run_name(config), config)
@@ -159,6 +162,8 @@ def fake_run(folder, condition, seed, final, budget=FAKE_BUDGET, generations=4, 
         steps = round(reached * budget * g / generations)
         row = {k: 0.0 for k in METRICS_COLUMNS}
         row.update(generation=g, steps=steps, best_post_fitness=final * g / generations)
+        if wall_times is not None:
+            row["wall_time"] = wall_times[g - 1]
         row.update({k: (mse * g if extractor else math.nan) for k in ("feature_mse_policy", "feature_mse_buffer")})
         row["feature_drift"] = (0.1 / g if condition.endswith("*") else 0.0) if extractor else math.nan
         store.append_metrics(row)

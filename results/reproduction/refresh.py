@@ -42,10 +42,9 @@ def block_text(kind: str, folders: str) -> str:
     """A block's text; a claims block may name several folders, the others one."""
     if kind == "claims":
         return claims_table(*(REPO / folder for folder in folders.split()))
-    folder = folders
     if kind == "treatments":
-        return _script("treatments").tables(REPO / folder)
-    return _script("walltimes").table(REPO / folder)
+        return _script("treatments").tables(REPO / folders)
+    return _script("walltimes").table(REPO / folders)
 
 
 def refreshed(text: str) -> str:

@@ -5,19 +5,14 @@ import json
 from datetime import datetime, timezone
 from pathlib import Path
 
-from evofeat.config import load_config
 from evofeat.rundir.records import RECORDS_FILE
-from evofeat.rundir.store import METRICS_COLUMNS, RunStore
-from helpers import load_script
+from helpers import fake_run, load_script
 
 walltimes = load_script(Path(__file__).resolve().parents[2] / "results" / "reproduction" / "walltimes.py")
 
 
 def run_with_records(folder: Path, walls: list[float], records: list[dict]) -> Path:
-    config = load_config(None, {("run", "condition"): "StS", ("run", "steps"): 10 * len(walls)})
-    store = RunStore.create(folder / "walker2d-StS-s1", config)
-    for g, wall in enumerate(walls, start=1):
-        store.append_metrics({**{k: 0.0 for k in METRICS_COLUMNS}, "generation": g, "steps": 10 * g, "wall_time": wall})
+    store = fake_run(folder, "StS", 1, final=1.0, generations=len(walls), wall_times=walls)
     lines = [{"git_commit": "abcdef0123", "torch_cpu_capability": "AVX2", **r} for r in records]
     (store.path / RECORDS_FILE).write_text("".join(json.dumps(line) + "\n" for line in lines))
     return store.path

@@ -203,11 +203,10 @@ def plan_experiment(
                     f"(a run cannot be shortened): use another --out or --set run.steps={made.run.steps}"
                 )
             if made.run.steps < config.run.steps:
-                raised.append(run_dir)
-    for run_dir, config in zip(dirs, configs):  # only once every existing run has been checked
-        if run_dir in raised:
-            RunStore.open(run_dir).raise_budget(config.run.steps)
-    return Plan(out, grid, configs, [_created(d, c) for c, d in zip(configs, dirs)], [d.name for d in raised])
+                raised.append((run_dir, config.run.steps))
+    for run_dir, steps in raised:  # only once every existing run has been checked
+        RunStore.open(run_dir).raise_budget(steps)
+    return Plan(out, grid, configs, [_created(d, c) for c, d in zip(configs, dirs)], [d.name for d, _ in raised])
 
 
 def _created(run_dir: Path, config: Config) -> RunStore:

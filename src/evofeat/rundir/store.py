@@ -28,12 +28,9 @@ from evofeat.rundir.runlock import RunHeld, RunLock, holder
 
 # NaN without an extractor; feature_drift is 0 for a frozen one
 FEATURE_COLUMNS = ("feature_mse_policy", "feature_mse_buffer", "feature_train_time", "feature_drift")
+COUNT_COLUMNS = ("generation", "steps", "steps_es", "steps_post", "steps_features")
 METRICS_COLUMNS = (
-    "generation",
-    "steps",
-    "steps_es",
-    "steps_post",
-    "steps_features",
+    *COUNT_COLUMNS,
     "best_post_fitness",
     "gen_post_fitness",
     "gen_best_fitness",
@@ -228,7 +225,7 @@ class RunStore:
                 writer = csv.DictWriter(fh, fieldnames=METRICS_COLUMNS)
                 writer.writeheader()
                 for row in rows:
-                    writer.writerow({k: _csv_number(row[k]) for k in METRICS_COLUMNS})
+                    writer.writerow({k: int(row[k]) if k in COUNT_COLUMNS else row[k] for k in METRICS_COLUMNS})
             os.replace(tmp, self.metrics_path)
 
     def clear(self) -> None:
@@ -281,7 +278,3 @@ class RunStore:
         if not self.best_path.is_file():
             raise EvofeatError(f"{self.path} has no best agent yet (best.npz is written after the first generation)")
         return load_npz(self.best_path)
-
-
-def _csv_number(value: float) -> int | float:
-    return int(value) if float(value).is_integer() else value

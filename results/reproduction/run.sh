@@ -58,8 +58,12 @@ from_treatment() {
 ete() {  # folder, env, steps, seeds: two EtE runs side by side
   authors "$1" "$2" --conditions EtE --set run.steps="$3" --seeds "$4" --set policy.input=running --set policy.input_scale=1
 }
-for seed in 1 2 3 4 5 6 7 8 9 10; do main "$seed"; done
-for seeds in 1,2 3,4 5,6 7,8 9,10; do ete walker2d-main walker2d 2000000 "$seeds"; done
+#    Seeds 1-5 of the three conditions first (EtE two at a time, so 5 with 6), then 6-10: a grid cut
+#    short still compares EtE, StS and StS* on the same seeds.
+for seed in 1 2 3 4 5; do main "$seed"; done
+for seeds in 1,2 3,4 5,6; do ete walker2d-main walker2d 2000000 "$seeds"; done
+for seed in 6 7 8 9 10; do main "$seed"; done
+for seeds in 7,8 9,10; do ete walker2d-main walker2d 2000000 "$seeds"; done
 # 3. the extractor pairs, frozen against *, 5 seeds × 600,000 steps
 for pair in AE AE-FM FStS; do
   for seed in 1 2 3 4 5; do

@@ -1,7 +1,7 @@
 """The wall time of each grid folder on the machines that ran it, for docs/reproduction.md's status
 table: how many finished runs it holds, which commit and torch kernels trained them, their summed
-run time, and per day the span from the first run's start to the last run's end (runs go two at a
-time, so a day's span is about half its sum).
+run time, and per day the spans while one of its runs was training, with their total (runs go two
+at a time, so that total is about half their sum).
 
     python results/reproduction/walltimes.py results/reproduction/treatments
 
@@ -40,17 +40,27 @@ def run_record(run: Path) -> tuple[list[tuple[datetime, float]], float, str]:
     return stretches, wall[-1], made
 
 
+GAP = timedelta(minutes=5)  # a pause longer than this (a machine's session ended) splits a day's spans
+
+
 def spans(times: list[tuple[datetime, float]]) -> str:
-    """First start to last end of the stretches (start, seconds), per day: a grid goes on across
-    machines, a day's span is one's."""
-    days: dict[str, list[tuple[datetime, float]]] = {}
-    for start, seconds in times:
-        days.setdefault(f"{start:%Y-%m-%d}", []).append((start, seconds))
+    """Per day, the spans during which a run of the folder was training, from the stretches (start,
+    seconds), and their total: a grid runs for a while in each of several sessions, and the time
+    between them is not the grid's."""
+    merged: list[list[datetime]] = []
+    for start, seconds in sorted(times):
+        end = start + timedelta(seconds=seconds)
+        if merged and start <= merged[-1][1] + GAP and start.date() == merged[-1][0].date():
+            merged[-1][1] = max(merged[-1][1], end)
+        else:
+            merged.append([start, end])
+    days: dict[str, list[list[datetime]]] = {}
+    for span in merged:
+        days.setdefault(f"{span[0]:%Y-%m-%d}", []).append(span)
     parts = []
-    for day, runs in sorted(days.items()):
-        first = min(start for start, _ in runs)
-        last = max(start + timedelta(seconds=seconds) for start, seconds in runs)
-        parts.append(f"{day} {first:%H:%M}–{last:%H:%M} ({(last - first).total_seconds() / 60:.1f} min)")
+    for day, day_spans in days.items():
+        minutes = sum((end - start).total_seconds() for start, end in day_spans) / 60
+        parts.append(f"{day} {', '.join(f'{start:%H:%M}–{end:%H:%M}' for start, end in day_spans)} ({minutes:.1f} min)")
     return "; ".join(parts)
 
 
@@ -68,7 +78,7 @@ def folder_line(folder: Path) -> str | None:
 
 def table(root: Path) -> str:
     """One line per grid folder under `root` that holds a finished run."""
-    lines = ["| folder | runs finished | commit, torch kernels (runs) | sum of run times | span per day |"]
+    lines = ["| folder | runs finished | commit, torch kernels (runs) | sum of run times | training per day |"]
     lines.append("|---|---|---|---|---|")
     lines += [line for folder in sorted(p for p in root.iterdir() if p.is_dir()) if (line := folder_line(folder))]
     return "\n".join(lines)

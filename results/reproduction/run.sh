@@ -21,8 +21,9 @@ grid() {  # folder, then the experiment's arguments
 # 1. the input treatment, StS against StS* (issue 27: settle it before the main grid). Seeds 1-5
 #    of the authors' raw5 and of running first: 5 against 5 is the smallest comparison whose p
 #    can pass 0.01, and running is the treatment the earlier 3-seed checks favoured; then raw and
-#    buffer, then seeds 6-10 of all four. One seed per call, so that the two twins of a seed run
-#    side by side and a grid cut short by the end of a machine's session is still paired.
+#    buffer, then seeds 6-10 of the first three (buffer's after the main grid). One seed per
+#    call, so that the two twins of a seed run side by side and a grid cut short by the end of a
+#    machine's session is still paired.
 raw5() { grid treatments/raw5 presets/reproduction/walker2d-treatments.toml --seeds "$1"; }
 running() {
   grid treatments/running presets/reproduction/walker2d-treatments.toml --seeds "$1" \
@@ -36,7 +37,7 @@ buffer() {
 for treatment in raw5 running raw buffer; do
   for seed in 1 2 3 4 5; do "$treatment" "$seed"; done
 done
-for treatment in raw5 running raw buffer; do
+for treatment in raw5 running raw; do
   for seed in 6 7 8 9 10; do "$treatment" "$seed"; done
 done
 # 2. the main grid on the treatment the first selected (docs/reproduction.md): the authors' raw × 5
@@ -64,6 +65,9 @@ for seed in 1 2 3 4 5; do main "$seed"; done
 for seeds in 1,2 3,4 5,6; do ete walker2d-main walker2d 2000000 "$seeds"; done
 for seed in 6 7 8 9 10; do main "$seed"; done
 for seeds in 7,8 9,10; do ete walker2d-main walker2d 2000000 "$seeds"; done
+# buffer's seeds 6-10 after the main grid: the treatment was chosen without them, and buffer is the
+# slowest (docs/reproduction.md)
+for seed in 6 7 8 9 10; do buffer "$seed"; done
 # 3. the extractor pairs, frozen against *, 5 seeds × 600,000 steps
 for pair in AE AE-FM FStS; do
   for seed in 1 2 3 4 5; do

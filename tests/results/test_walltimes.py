@@ -37,3 +37,14 @@ def test_records_without_the_generation_count_as_one_stretch_from_the_first(tmp_
         {"time": "2026-12-20T10:00:00+0000"}, {"time": "2026-12-21T09:00:00+0000"},
     ])
     assert walltimes.run_record(run)[0] == [(datetime(2026, 12, 20, 10, tzinfo=timezone.utc), 90.0)]
+
+
+def test_a_day_counts_the_spans_runs_were_training_not_the_pauses_between_sessions(tmp_path):
+    at = lambda hour, minute: datetime(2026, 12, 21, hour, minute, tzinfo=timezone.utc)  # noqa: E731
+    stretches = [
+        (at(13, 0), 3600.0), (at(13, 2), 3000.0),  # two side by side
+        (at(14, 2), 600.0),  # the next seed, started as the first of those ended
+        (at(19, 0), 900.0),  # the next session
+        (datetime(2026, 12, 22, 9, 0, tzinfo=timezone.utc), 60.0),
+    ]
+    assert walltimes.spans(stretches) == "2026-12-21 13:00–14:12, 19:00–19:15 (87.0 min); 2026-12-22 09:00–09:01 (1.0 min)"

@@ -1,6 +1,7 @@
 """Shared by the test modules (`from helpers import ...`; tests/ is on pytest's path): the tiny
 config, running and comparing runs, and the console command as a user runs it."""
 
+import csv
 import importlib.util
 import math
 import os
@@ -94,6 +95,13 @@ def metrics_without_time(run):
     runs that should agree must agree on exactly."""
     store = run if isinstance(run, RunStore) else RunStore(Path(run))
     return [{k: v for k, v in row.items() if k not in CLOCK_COLUMNS} for row in store.read_metrics()]
+
+
+def metrics_text_without_time(store: RunStore) -> list[dict[str, str]]:
+    """metrics.csv's rows as the text written, without the clock columns: a resumed run's file, whose
+    kept rows were written again, must read as an uninterrupted run's, not only parse to the same floats."""
+    with open(store.metrics_path, newline="") as fh:
+        return [{k: v for k, v in row.items() if k not in CLOCK_COLUMNS} for row in csv.DictReader(fh)]
 
 
 def user_env(**extra):

@@ -18,7 +18,7 @@ import pytest
 
 from evofeat.rundir.store import RunStore, load_npz
 from evofeat.training.trainer import Trainer
-from helpers import metrics_without_time, train
+from helpers import metrics_text_without_time, metrics_without_time, train
 
 EVOFEAT = Path(sys.executable).with_name("evofeat")  # the console script, as a user runs it
 COMMAND = ["train", "--env", "walker2d", "--condition", "EtE", "--steps", "30000", "--seed", "5", "--set", "run.trace=true"]
@@ -92,6 +92,7 @@ def test_resume_gives_the_same_run_as_never_stopping(tmp_path, tiny_config, stra
     assert resumed.es.generation == 2
     resumed.run()
     np.testing.assert_equal(metrics_without_time(stopped), metrics_without_time(straight))
+    assert metrics_text_without_time(stopped) == metrics_text_without_time(straight)
     np.testing.assert_array_equal(
         load_npz(straight.checkpoint_path)["es/center"], load_npz(stopped.checkpoint_path)["es/center"]
     )

@@ -273,18 +273,20 @@ class FeatureLearning:
     def _lockstep_features(weights: ExtractorWeights, episodes: list[Trajectory]) -> Iterator[np.ndarray]:
         """The features `weights` give at every step of `episodes`, one block per time step (the
         rows still alive at it). The episodes run in lockstep through the workers' kernel, so the
-        features are the ones a policy would see, LSTM state and window included; rows past their
-        end are fed their last observation and left out."""
+        features are the ones a policy would see, LSTM state and window included. Only the rows
+        still alive are computed: the kernels' products are row by row, so a row's features do not
+        depend on which others run beside it, and a buffer of segments and short episodes would
+        otherwise pay for its longest at every row."""
         kernel = make_kernel(weights, episodes[0][0].shape[1])
         lengths = np.array([len(a) for _, a in episodes])
         longest = int(lengths.max())
-        obs = np.stack([np.pad(o[:-1], ((0, longest - len(a)), (0, 0)), mode="edge") for o, a in episodes])
-        actions = np.stack([np.pad(a, ((0, longest - len(a)), (0, 0)), mode="edge") for _, a in episodes])
-        rows = np.arange(len(lengths))
-        kernel.start(obs[:, 0].astype(np.float64))
+        obs = np.stack([np.pad(o[:-1], ((0, longest - len(a)), (0, 0))) for o, a in episodes]).astype(np.float64)
+        actions = np.stack([np.pad(a, ((0, longest - len(a)), (0, 0))) for _, a in episodes]).astype(np.float64)
+        kernel.start(obs[:, 0])
         for t in range(longest):
-            yield kernel.features(rows, obs[:, t].astype(np.float64))[t < lengths]
-            kernel.acted(rows, actions[:, t].astype(np.float64))
+            alive = np.flatnonzero(t < lengths)
+            yield kernel.features(alive, obs[alive, t])
+            kernel.acted(alive, actions[alive, t])
 
     # -- checkpoint ------------------------------------------------------------------------------
 

@@ -272,3 +272,19 @@ def test_the_same_runs_give_the_same_figure_files_in_every_format(tmp_path):
     assert [p.name for p in first] == [p.name for p in second]
     for a, b in zip(first, second):
         assert a.read_bytes() == b.read_bytes(), a.name
+
+
+@pytest.mark.parametrize("seeds, verdict", [(2, "not supported at this budget"), (5, "consistent (no difference at p < 0.01)")])
+def test_no_difference_is_found_only_where_a_difference_could_have_been(tmp_path, seeds, verdict):
+    """(d)'s HalfCheetah half: StS* and EtE interleaved. With 2 against 2 the smallest possible p is
+    1/3, so no test could find a difference and finding none says nothing; with 5 against 5 it is
+    0.0079, and none found is the paper's result. Either way no run of the racecar or
+    BipedalWalkerHardcore says StS* beats EtE there, so (d) as a whole is not supported."""
+    from evofeat.analysis.claims import OPEN, claims
+
+    for seed in range(1, seeds + 1):
+        fake_run(tmp_path, "EtE", seed, final=10.0 * seed, env="halfcheetah")
+        fake_run(tmp_path, "StS*", seed, final=10.0 * seed + 5.0, env="halfcheetah")
+    d = {c.label: c for c in claims(analyse(tmp_path).envs)}["d"]
+    assert [(r.env, r.a, r.b, r.verdict) for r in d.rows] == [("halfcheetah", "StS*", "EtE", verdict)]
+    assert d.verdict == OPEN

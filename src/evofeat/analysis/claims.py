@@ -2,10 +2,13 @@
 claim is a set of Mann–Whitney comparisons on final performance (or, for figure 3, on the
 extractor's end-of-budget error), and a verdict read from them at the paper's p < 0.01.
 
-A verdict is "supported" when every comparison goes the paper's way at p < 0.01, "contradicted"
-when one goes the other way at p < 0.01, and "not supported at this budget" otherwise: small
-budgets and few replications cannot confirm a claim, and the table says how far they are from
-the paper's 5·10^7 steps and 10 replications.
+A verdict is "supported" when every comparison goes the paper's way at p < 0.01 (a "does not
+differ" comparison by finding no difference, and at least one comparison by a difference),
+"contradicted" when one goes the other way at p < 0.01, and "not supported at this budget"
+otherwise: small budgets and few replications cannot confirm a claim, and the table says how far
+they are from the paper's 5·10^7 steps and 10 replications. Finding no difference is evidence only
+where a difference could have been found: with groups whose smallest possible p is 0.01 or more
+(4 against 5, say), the comparison stays open.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from evofeat.analysis.statistics import ALPHA, Comparison, compare
+from evofeat.analysis.statistics import ALPHA, Comparison, compare, smallest_p
 
 PAPER_BUDGET = 50_000_000
 EXTRACTORS = ("AE", "AE-FM", "StS", "FStS")
@@ -51,7 +54,7 @@ class Claim:
             return "no runs to test it"
         if CONTRADICTED in verdicts:
             return CONTRADICTED
-        if verdicts <= {SUPPORTED, CONSISTENT}:
+        if SUPPORTED in verdicts and verdicts <= {SUPPORTED, CONSISTENT}:
             return SUPPORTED
         return OPEN
 
@@ -65,6 +68,8 @@ def _better(test: Comparison, lower_is_better: bool = False) -> str:
 
 
 def _no_difference(test: Comparison) -> str:
+    if smallest_p(test.n_a, test.n_b) >= ALPHA:
+        return OPEN  # no test of these sizes could have found a difference
     return CONSISTENT if test.p >= ALPHA else CONTRADICTED
 
 

@@ -27,9 +27,15 @@ def recorded_kernels(run: Path) -> dict:
 
 
 def kernels_differ(run: Path) -> dict:
-    """The recorded kernels that are not this machine's, as (then, here)."""
+    """The recorded kernels that pick the run's bits and are not this machine's, as (then, here).
+    torch's instruction set counts only for a run whose extractor trains with torch: with the
+    numpy training every product is numpy's (OpenBLAS), and the raw × 5 runs of an AVX-512 machine
+    and the main grid's of an AVX2 one agree bit for bit (docs/reproduction.md#status)."""
     here = cpu_kernels()
-    return {k: (v, here[k]) for k, v in recorded_kernels(run).items() if k != "cpu" and v != here[k]}
+    config = load_config(run / "config.toml")
+    uses_torch = config.run.condition != "EtE" and config.features.training == "torch"
+    picking = {"openblas_kernel"} | ({"torch_cpu_capability"} if uses_torch else set())
+    return {k: (v, here[k]) for k, v in recorded_kernels(run).items() if k in picking and v != here[k]}
 
 
 def first_run_of_each_grid() -> list[Path]:

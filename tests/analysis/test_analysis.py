@@ -241,7 +241,7 @@ def test_claims_of_several_folders_gather_each_claims_rows_and_read_the_verdict_
     folder that cannot test a claim adds no row to it."""
     from helpers import evofeat
 
-    main, pairs = tmp_path / "main", tmp_path / "pairs"
+    main, pairs, racecar = tmp_path / "main", tmp_path / "pairs", tmp_path / "racecar"
     for seed in range(1, 6):
         fake_run(main, "StS", seed, final=10.0 + seed, mse=2.0)
         fake_run(main, "StS*", seed, final=100.0 + seed, mse=0.1)
@@ -259,6 +259,13 @@ def test_claims_of_several_folders_gather_each_claims_rows_and_read_the_verdict_
     assert len(e) == 2 and e[0].startswith("| (e) ") and "**supported**" in e[0]
     assert result.stdout.count("(c) StS\\* is the best") == 1
     assert len(lines) == 2 + 2 + 1 + 1 + 1 + 2  # header; (a) 2 rows, (b) none, (c) 1, (d) none, (e) 2
+
+    # a grid per environment, named after it, is named once
+    for seed in range(1, 3):
+        fake_run(racecar, "StS*", seed, final=10.0 + seed, env="racecar")
+        fake_run(racecar, "EtE", seed, final=1.0 + seed, env="racecar")
+    d = [line for line in evofeat("report", main, racecar, "--claims").stdout.splitlines() if line.startswith("| (d) ")]
+    assert len(d) == 1 and "| StS\\* vs EtE, final fitness (racecar) |" in d[0], d
 
     assert_one_line_error(evofeat("report", main, pairs), "got 2 folders", "--claims")
 

@@ -126,11 +126,13 @@ def merged(reports: list[tuple[str, list[Claim]]]) -> list[Claim]:
     """Claims (a)-(e) with the rows of every report's claims ((its name, its claims)), in
     order: the grids of a reproduction (a main grid, extractor pairs, other environments) each test
     part of a claim at their own budget, and a claim's verdict is read from all of them. With more
-    than one report, a row's environment names its report too."""
+    than one report, a row's environment names its report too, unless the report is named after it
+    (a grid per environment: `OUT/halfcheetah`)."""
     named = len(reports) > 1
     return [
         Claim(claim.label, claim.text, [
-            replace(row, env=f"{row.env}, {name}") if named else row for name, found in reports for row in found[i].rows
+            replace(row, env=f"{row.env}, {name}") if named and name != row.env else row
+            for name, found in reports for row in found[i].rows
         ])
         for i, claim in enumerate(reports[0][1])
     ]

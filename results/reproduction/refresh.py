@@ -5,7 +5,8 @@
 - every block `<!-- claims: FOLDER [FOLDER ...] -->` ... `<!-- /claims -->` of README.md and
   docs/*.md becomes `evofeat report FOLDER [FOLDER ...] --claims` again;
 - every block `<!-- treatments: FOLDER -->` ... `<!-- /treatments -->` becomes treatments.py's
-  tables of FOLDER, and every `<!-- walltimes: FOLDER -->` block walltimes.py's table;
+  tables of FOLDER, every `<!-- seeds: FOLDER -->` block seeds.py's and every
+  `<!-- walltimes: FOLDER -->` block walltimes.py's;
 - every committed report under results/reproduction/ (a `report/` folder beside the runs) is
   written again, in the figure formats it holds.
 
@@ -27,7 +28,7 @@ from evofeat.errors import EvofeatError
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
-BLOCK = re.compile(r"(<!-- (claims|treatments|walltimes): (\S+(?: \S+)*) -->\n)(.*?)(\n<!-- /\2 -->)", re.S)
+BLOCK = re.compile(r"(<!-- (claims|treatments|seeds|walltimes): (\S+(?: \S+)*) -->\n)(.*?)(\n<!-- /\2 -->)", re.S)
 
 
 def _script(name: str):
@@ -42,8 +43,8 @@ def block_text(kind: str, folders: str) -> str:
     """A block's text; a claims block may name several folders, the others one."""
     if kind == "claims":
         return claims_table(*(REPO / folder for folder in folders.split()))
-    if kind == "treatments":
-        return _script("treatments").tables(REPO / folders)
+    if kind in ("treatments", "seeds"):
+        return _script(kind).tables(REPO / folders)
     return _script("walltimes").table(REPO / folders)
 
 

@@ -6,10 +6,11 @@ medians that the paper's test compares hide what the runs do.
 
 (refresh.py puts it into docs/reproduction.md.)
 
-Below the table: how well a run's standing at 600,000 steps predicts its end (Spearman's ρ over
-every run), whether the fitness goes with longer episodes, and whether the frozen extractor's error
-on the policy's data grows between 600,000 steps and the end (Wilcoxon's signed-rank test, paired
-by run: claim (e) says it grows, which the end-of-budget comparison with StS* does not test).
+Below the table: whether the runs were still improving at the end, how well a run's standing at
+600,000 steps predicts its end (Spearman's ρ over every run), whether the fitness goes with longer
+episodes, and whether the frozen extractor's error on the policy's data grows between 600,000
+steps and the end (Wilcoxon's signed-rank test, paired by run: claim (e) says it grows, which the
+end-of-budget comparison with StS* does not test).
 """
 
 from __future__ import annotations
@@ -74,7 +75,10 @@ def summary(folder: Path) -> list[str]:
     finals = [r.best for r in runs]
     early = spearmanr([_at(r, EARLY, "best_post_fitness") for r in runs], finals)
     episodes = spearmanr([episode_length(r) for r in runs], finals)
+    late = [r.best / _at(r, round(0.75 * r.config.run.steps), "best_post_fitness") for r in runs]
     lines = [
+        f"- The best fitness still rose in the last quarter of the budget in {sum(g > 1 for g in late)} of {len(runs)} "
+        f"runs (the median run's best at the end is {np.median(late):.2f} times its best at three quarters)",
         f"- Spearman's ρ over the {len(runs)} runs, best at 600,000 steps against best at the end: "
         f"{early.statistic:+.2f} (p = {early.pvalue:.2g}); the centroid's episode length at the end against "
         f"best at the end: {episodes.statistic:+.2f} (p = {episodes.pvalue:.2g})"

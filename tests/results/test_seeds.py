@@ -44,11 +44,16 @@ def test_each_seed_has_a_row_with_each_runs_own_numbers():
 def test_the_frozen_extractors_error_growth_is_tested_paired_over_every_sts_run():
     summary = load_script(MAIN.parent / "seeds.py").summary(MAIN)
     runs = sorted(MAIN.glob("walker2d-*/metrics.csv"))
-    assert summary[0].startswith(f"- Spearman's ρ over the {len(runs)} runs")
+    rising = 0
+    for path in runs:
+        metrics = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(path.open())]
+        rising += metrics[-1]["best_post_fitness"] > next(r["best_post_fitness"] for r in metrics if r["steps"] >= 1_500_000)
+    assert summary[0].startswith(f"- The best fitness still rose in the last quarter of the budget in {rising} of {len(runs)} ")
+    assert summary[1].startswith(f"- Spearman's ρ over the {len(runs)} runs")
     frozen = [m for m in (rows("StS", s) for s in range(1, 11)) if m is not None]
     before = np.array([next(r["feature_mse_policy"] for r in m if r["steps"] >= 600_000) for m in frozen])
     after = np.array([m[-1]["feature_mse_policy"] for m in frozen])
-    assert summary[1].endswith(
+    assert summary[2].endswith(
         f"larger at the end in {(after > before).sum()} of {len(frozen)} runs "
         f"(Wilcoxon signed-rank, p = {wilcoxon(after, before).pvalue:.2g})"
     )

@@ -21,16 +21,12 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr, wilcoxon
 
-from evofeat.analysis.report import analyse
+from evofeat.analysis.claims import markdown_escaped
+from evofeat.analysis.report import analyse, value_at
 from evofeat.rundir.runs import RunState
 
 EARLY = 600_000  # the treatment grid's budget: the main grid's StS and StS* seeds went on from it
 END_SHARE = 0.1  # the last tenth of a run's generations, for its episodes' length
-
-
-def _at(run: RunState, steps: int, column: str) -> float:
-    """`column` of the run's first generation at or past `steps`."""
-    return next((row[column] for row in run.metrics if row["steps"] >= steps), float("nan"))
 
 
 def episode_length(run: RunState) -> float:
@@ -40,22 +36,19 @@ def episode_length(run: RunState) -> float:
     return post / ((len(rows) - 1) * run.config.eval.post_episodes)
 
 
-def _runs(folder: Path) -> dict[str, dict[int, RunState]]:
+def walker_runs(folder: Path) -> dict[str, dict[int, RunState]]:
+    """The folder's finished walker2d runs, by condition and seed."""
     env = next(e for e in analyse(folder).envs if e.env == "walker2d")
     return {c: {r.config.run.seed: r for r in runs} for c, runs in env.runs.items()}
 
 
-def _escaped(condition: str) -> str:
-    return condition.replace("*", "\\*")
-
-
-def table(folder: Path) -> list[str]:
+def table(runs: dict[str, dict[int, RunState]]) -> list[str]:
     """One row per seed: per condition, final best (best at 600,000 steps), the centroid's episode length."""
-    runs = _runs(folder)
     conditions = list(runs)
     seeds = sorted({s for by_seed in runs.values() for s in by_seed})
+    heads = (f"{markdown_escaped(c)}: best at the end (at 600,000) | episode length" for c in conditions)
     lines = [
-        "| seed | " + " | ".join(f"{_escaped(c)}: best at the end (at 600,000) | episode length" for c in conditions) + " |",
+        "| seed | " + " | ".join(heads) + " |",
         "|---|" + "---|---|" * len(conditions),
     ]
     for seed in seeds:
@@ -65,17 +58,17 @@ def table(folder: Path) -> list[str]:
             if run is None:
                 cells += ["", ""]
                 continue
-            cells += [f"{run.best:.1f} ({_at(run, EARLY, 'best_post_fitness'):.1f})", f"{episode_length(run):.0f}"]
+            cells += [f"{run.best:.1f} ({value_at(run, EARLY, 'best_post_fitness'):.1f})", f"{episode_length(run):.0f}"]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
-def summary(folder: Path) -> list[str]:
-    runs = [r for by_seed in _runs(folder).values() for r in by_seed.values()]
+def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
+    runs = [r for by_seed in by_condition.values() for r in by_seed.values()]
     finals = [r.best for r in runs]
-    early = spearmanr([_at(r, EARLY, "best_post_fitness") for r in runs], finals)
+    early = spearmanr([value_at(r, EARLY, "best_post_fitness") for r in runs], finals)
     episodes = spearmanr([episode_length(r) for r in runs], finals)
-    late = [r.best / _at(r, round(0.75 * r.config.run.steps), "best_post_fitness") for r in runs]
+    late = [r.best / value_at(r, 0.75 * r.config.run.steps, "best_post_fitness") for r in runs]
     lines = [
         f"- The best fitness still rose in the last quarter of the budget in {sum(g > 1 for g in late)} of {len(runs)} "
         f"runs (the median run's best at the end is {np.median(late):.2f} times its best at three quarters)",
@@ -83,9 +76,9 @@ def summary(folder: Path) -> list[str]:
         f"{early.statistic:+.2f} (p = {early.pvalue:.2g}); the centroid's episode length at the end against "
         f"best at the end: {episodes.statistic:+.2f} (p = {episodes.pvalue:.2g})"
     ]
-    frozen = _runs(folder).get("StS", {})
+    frozen = by_condition.get("StS", {})
     if len(frozen) >= 2:
-        before = np.array([_at(r, EARLY, "feature_mse_policy") for r in frozen.values()])
+        before = np.array([value_at(r, EARLY, "feature_mse_policy") for r in frozen.values()])
         after = np.array([r.metrics[-1]["feature_mse_policy"] for r in frozen.values()])
         test = wilcoxon(after, before)
         lines.append(
@@ -97,7 +90,8 @@ def summary(folder: Path) -> list[str]:
 
 
 def tables(folder: Path) -> str:
-    return "\n".join([*table(folder), "", *summary(folder)])
+    runs = walker_runs(folder)
+    return "\n".join([*table(runs), "", *summary(runs)])
 
 
 if __name__ == "__main__":

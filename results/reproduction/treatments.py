@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr
 
+from evofeat.analysis.claims import markdown_escaped
 from evofeat.analysis.report import EnvReport, analyse
 from evofeat.analysis.statistics import Comparison, compare
 from evofeat.errors import EvofeatError
@@ -102,7 +103,7 @@ def against_reference(root: Path, reference: str = "raw5") -> list[str]:
             if name != reference:
                 test = compare(env.finals[condition], envs[reference].finals[condition])
                 lines.append(
-                    f"| {condition.replace('*', chr(92) + '*')} | {TREATMENTS[name]} | {test.n_a} + {test.n_b} "
+                    f"| {markdown_escaped(condition)} | {TREATMENTS[name]} | {test.n_a} + {test.n_b} "
                     f"| {test.median_a:.2f} | {test.median_b:.2f} | {test.u:g} | {_p(test)} | {test.cliffs_delta:+.2f} |"
                 )
     return lines

@@ -16,13 +16,18 @@ CONDITIONS = {"EtE": "EtE", "StS": "StS", "StS*": "StS-star"}
 pytestmark = pytest.mark.skipif(not MAIN.is_dir(), reason="the main grid is not committed")
 
 
+def read(path: Path) -> list[dict]:
+    return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(path.open())]
+
+
 def rows(condition: str, seed: int) -> list[dict] | None:
     path = MAIN / f"walker2d-{CONDITIONS[condition]}-s{seed}" / "metrics.csv"
-    return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(path.open())] if path.exists() else None
+    return read(path) if path.exists() else None
 
 
 def test_each_seed_has_a_row_with_each_runs_own_numbers():
-    lines = load_script(MAIN.parent / "seeds.py").table(MAIN)
+    script = load_script(MAIN.parent / "seeds.py")
+    lines = script.table(script.walker_runs(MAIN))
     assert lines[0].startswith("| seed | EtE: best at the end (at 600,000) | episode length | StS: ")
     seeds = sorted({int(p.parent.name.rpartition("-s")[2]) for p in MAIN.glob("walker2d-*/metrics.csv")})
     assert [int(line.split("|")[1]) for line in lines[2:]] == seeds
@@ -42,11 +47,12 @@ def test_each_seed_has_a_row_with_each_runs_own_numbers():
 
 
 def test_the_frozen_extractors_error_growth_is_tested_paired_over_every_sts_run():
-    summary = load_script(MAIN.parent / "seeds.py").summary(MAIN)
+    script = load_script(MAIN.parent / "seeds.py")
+    summary = script.summary(script.walker_runs(MAIN))
     runs = sorted(MAIN.glob("walker2d-*/metrics.csv"))
     rising = 0
     for path in runs:
-        metrics = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(path.open())]
+        metrics = read(path)
         rising += metrics[-1]["best_post_fitness"] > next(r["best_post_fitness"] for r in metrics if r["steps"] >= 1_500_000)
     assert summary[0].startswith(f"- The best fitness still rose in the last quarter of the budget in {rising} of {len(runs)} ")
     assert summary[1].startswith(f"- Spearman's ρ over the {len(runs)} runs")

@@ -166,7 +166,7 @@ def claims_markdown(envs: list) -> list[str]:
     return [*lines, ""]
 
 
-def _escaped(text: str) -> str:
+def markdown_escaped(text: str) -> str:
     """Markdown would read the asterisks of StS* ... AE* as emphasis."""
     return text.replace("*", "\\*")
 
@@ -179,14 +179,14 @@ def claims_summary(found: list[Claim]) -> list[str]:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for claim in found:
-        head = f"({claim.label}) {_escaped(claim.text)}"
+        head = f"({claim.label}) {markdown_escaped(claim.text)}"
         if not claim.rows:
             lines.append(f"| {head} | no runs to test it | | | | | | | |")
         for i, r in enumerate(claim.rows):
             t = r.test
             first = (head, f"**{claim.verdict}**") if i == 0 else ("", "")
             lines.append(
-                f"| {first[0]} | {first[1]} | {_escaped(r.a)} vs {_escaped(r.b)}, {r.measure} ({r.env}) "
+                f"| {first[0]} | {first[1]} | {markdown_escaped(r.a)} vs {markdown_escaped(r.b)}, {r.measure} ({r.env}) "
                 f"| {t.median_a:.4g} vs {t.median_b:.4g} | {t.u:g} | {t.p:.2g} | {t.cliffs_delta:+.2f} "
                 f"| {t.n_a} vs {t.n_b} | {r.budget} |"
             )

@@ -45,14 +45,15 @@ def paper_tested(a: str, b: str) -> bool:
     )
 
 
+def value_at(run: RunState, steps: float, column: str) -> float:
+    """`column` of the run's first generation at or past `steps` (NaN if it never got there)."""
+    return next((row[column] for row in run.metrics if row["steps"] >= steps), float("nan"))
+
+
 def mse_at(run: RunState, fraction: float, column: str = "feature_mse_policy") -> float:
     """`column` (the MSE on the centroid's data) of the first generation at or past `fraction` of
     the budget (the first generation for 0: the pre-trained extractor on the first centroid's data)."""
-    threshold = fraction * run.config.run.steps
-    for row in run.metrics:
-        if row["steps"] >= threshold:
-            return row[column]
-    return float("nan")
+    return value_at(run, fraction * run.config.run.steps, column)
 
 
 @dataclass

@@ -1,16 +1,19 @@
-"""The main grid seed by seed (docs/reproduction.md): each run's final best fitness, its best at
-the treatment grid's budget, and how long the centroid's episodes last at the end, because the
-medians that the paper's test compares hide what the runs do.
+"""A Walker2D grid seed by seed (docs/reproduction.md): each run's final best fitness, its best at
+the treatment grid's budget where the run went further, how long the centroid's episodes last at
+the end and the extractor's error on them, because the medians that the paper's test compares
+hide what the runs do.
 
     python results/reproduction/seeds.py results/reproduction/walker2d-main
+    python results/reproduction/seeds.py results/reproduction/walker2d-pairs
 
-(refresh.py puts it into docs/reproduction.md.)
+(refresh.py puts them into docs/reproduction.md.)
 
 Below the table: whether the runs were still improving at the end, how well a run's standing at
-600,000 steps predicts its end (Spearman's ρ over every run), whether the fitness goes with longer
-episodes, and whether the frozen extractor's error on the policy's data grows between 600,000
-steps and the end (Wilcoxon's signed-rank test, paired by run: claim (e) says it grows, which the
-end-of-budget comparison with StS* does not test).
+600,000 steps predicts its end (Spearman's ρ over every run, where they went further), whether the
+fitness goes with longer episodes, whether a continual run's final error goes with its fitness, and
+whether each frozen extractor's error on the policy's data grows (Wilcoxon's signed-rank test,
+paired by run, from 600,000 steps, or from the start in a 600,000-step grid, to the end: claim (e)
+says it grows, which the end-of-budget comparison with the * twin does not test).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from scipy.stats import spearmanr, wilcoxon
 
 from evofeat.analysis.claims import markdown_escaped
 from evofeat.analysis.report import analyse, value_at
+from evofeat.config import Condition
 from evofeat.rundir.runs import RunState
 
 EARLY = 600_000  # the treatment grid's budget: the main grid's StS and StS* seeds went on from it
@@ -42,23 +46,36 @@ def walker_runs(folder: Path) -> dict[str, dict[int, RunState]]:
     return {c: {r.config.run.seed: r for r in runs} for c, runs in env.runs.items()}
 
 
+def went_past_early(runs: dict[str, dict[int, RunState]]) -> bool:
+    """Whether the grid's budget exceeds the treatment grid's, so that its runs have a standing there."""
+    return any(r.config.run.steps > EARLY for by_seed in runs.values() for r in by_seed.values())
+
+
+def final_error(run: RunState) -> float:
+    return run.metrics[-1]["feature_mse_policy"]
+
+
 def table(runs: dict[str, dict[int, RunState]]) -> list[str]:
-    """One row per seed: per condition, final best (best at 600,000 steps), the centroid's episode length."""
-    conditions = list(runs)
-    seeds = sorted({s for by_seed in runs.values() for s in by_seed})
-    heads = (f"{markdown_escaped(c)}: best at the end (at 600,000) | episode length" for c in conditions)
+    """One row per seed: per condition, final best (best at 600,000 steps), the centroid's episode
+    length, and the extractor's final error on the centroid's data."""
+    early = went_past_early(runs)
+    columns = []  # (condition, head, cell)
+    for c in runs:
+        best = "best at the end (at 600,000)" if early else "best at the end"
+        columns.append((c, f"{markdown_escaped(c)}: {best}", lambda r: f"{r.best:.1f}" + (
+            f" ({value_at(r, EARLY, 'best_post_fitness'):.1f})" if early else "")))
+        columns.append((c, "episode length", lambda r: f"{episode_length(r):.0f}"))
+        if Condition.parse(c).uses_extractor:
+            columns.append((c, "error at the end", lambda r: f"{final_error(r):.3g}"))
     lines = [
-        "| seed | " + " | ".join(heads) + " |",
-        "|---|" + "---|---|" * len(conditions),
+        "| seed | " + " | ".join(head for _, head, _ in columns) + " |",
+        "|---|" + "---|" * len(columns),
     ]
-    for seed in seeds:
+    for seed in sorted({s for by_seed in runs.values() for s in by_seed}):
         cells = [str(seed)]
-        for c in conditions:
+        for c, _, cell in columns:
             run = runs[c].get(seed)
-            if run is None:
-                cells += ["", ""]
-                continue
-            cells += [f"{run.best:.1f} ({value_at(run, EARLY, 'best_post_fitness'):.1f})", f"{episode_length(run):.0f}"]
+            cells.append("" if run is None else cell(run))
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
@@ -66,23 +83,38 @@ def table(runs: dict[str, dict[int, RunState]]) -> list[str]:
 def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
     runs = [r for by_seed in by_condition.values() for r in by_seed.values()]
     finals = [r.best for r in runs]
-    early = spearmanr([value_at(r, EARLY, "best_post_fitness") for r in runs], finals)
+    early = went_past_early(by_condition)
     episodes = spearmanr([episode_length(r) for r in runs], finals)
     late = [r.best / value_at(r, 0.75 * r.config.run.steps, "best_post_fitness") for r in runs]
     lines = [
         f"- The best fitness still rose in the last quarter of the budget in {sum(g > 1 for g in late)} of {len(runs)} "
         f"runs (the median run's best at the end is {np.median(late):.2f} times its best at three quarters)",
-        f"- Spearman's ρ over the {len(runs)} runs, best at 600,000 steps against best at the end: "
-        f"{early.statistic:+.2f} (p = {early.pvalue:.2g}); the centroid's episode length at the end against "
-        f"best at the end: {episodes.statistic:+.2f} (p = {episodes.pvalue:.2g})"
     ]
-    frozen = by_condition.get("StS", {})
-    if len(frozen) >= 2:
-        before = np.array([value_at(r, EARLY, "feature_mse_policy") for r in frozen.values()])
-        after = np.array([r.metrics[-1]["feature_mse_policy"] for r in frozen.values()])
+    standing = ""
+    if early:
+        rho = spearmanr([value_at(r, EARLY, "best_post_fitness") for r in runs], finals)
+        standing = f"best at 600,000 steps against best at the end: {rho.statistic:+.2f} (p = {rho.pvalue:.2g}); "
+    lines.append(
+        f"- Spearman's ρ over the {len(runs)} runs, {standing}the centroid's episode length at the end against "
+        f"best at the end: {episodes.statistic:+.2f} (p = {episodes.pvalue:.2g})"
+    )
+    since = "600,000 steps" if early else "the start"
+    for c, by_seed in by_condition.items():
+        condition, group = Condition.parse(c), list(by_seed.values())
+        if not condition.uses_extractor or len(group) < 2:
+            continue
+        if condition.continual:
+            rho = spearmanr([final_error(r) for r in group], [r.best for r in group])
+            lines.append(
+                f"- {markdown_escaped(c)}'s final extractor error against its best at the end, over its {len(group)} runs: "
+                f"Spearman's ρ {rho.statistic:+.2f} (p = {rho.pvalue:.2g})"
+            )
+            continue
+        before = np.array([value_at(r, EARLY if early else 0, "feature_mse_policy") for r in group])
+        after = np.array([final_error(r) for r in group])
         test = wilcoxon(after, before)
         lines.append(
-            f"- StS's extractor error on the policy's data, at 600,000 steps and at the end: median "
+            f"- {markdown_escaped(c)}'s extractor error on the policy's data, at {since} and at the end: median "
             f"{np.median(before):.3g} and {np.median(after):.3g}, larger at the end in {(after > before).sum()} of "
             f"{len(after)} runs (Wilcoxon signed-rank, p = {test.pvalue:.2g})"
         )

@@ -1,65 +1,111 @@
-"""docs/reproduction.md's seed-by-seed table of the main grid is what the committed runs hold: each
-cell is the run's metrics.csv read directly, and the summary's paired test is over the StS runs."""
+"""docs/reproduction.md's seed-by-seed tables of the Walker2D grids are what the committed runs hold:
+each cell is the run's metrics.csv read directly, and the summary's tests are over the right runs."""
 
 import csv
 from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.stats import wilcoxon
+from scipy.stats import spearmanr, wilcoxon
 
 from helpers import load_script
 
-MAIN = Path(__file__).resolve().parents[2] / "results" / "reproduction" / "walker2d-main"
-CONDITIONS = {"EtE": "EtE", "StS": "StS", "StS*": "StS-star"}
-
-pytestmark = pytest.mark.skipif(not MAIN.is_dir(), reason="the main grid is not committed")
+REPRODUCTION = Path(__file__).resolve().parents[2] / "results" / "reproduction"
+GRIDS = {  # folder: its conditions, as named in the table and in the run folders
+    "walker2d-main": {"EtE": "EtE", "StS": "StS", "StS*": "StS-star"},
+    "walker2d-pairs": {c: c.replace("*", "-star") for c in ("AE", "AE*", "AE-FM", "AE-FM*", "FStS", "FStS*")},
+}
+BUDGETS = {"walker2d-main": 2_000_000, "walker2d-pairs": 600_000}  # docs/reproduction.md
+EARLY = 600_000
 
 
 def read(path: Path) -> list[dict]:
     return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(path.open())]
 
 
-def rows(condition: str, seed: int) -> list[dict] | None:
-    path = MAIN / f"walker2d-{CONDITIONS[condition]}-s{seed}" / "metrics.csv"
-    return read(path) if path.exists() else None
+def committed(grid: str) -> dict[str, dict[int, list[dict]]]:
+    """The grid's runs' metrics by condition and seed, for the conditions it holds."""
+    runs = {}
+    for condition, slug in GRIDS[grid].items():
+        paths = sorted((REPRODUCTION / grid).glob(f"walker2d-{slug}-s[0-9]*/metrics.csv"))
+        if paths:
+            runs[condition] = {int(p.parent.name.rpartition("-s")[2]): read(p) for p in paths}
+    return runs
 
 
-def test_each_seed_has_a_row_with_each_runs_own_numbers():
-    script = load_script(MAIN.parent / "seeds.py")
-    lines = script.table(script.walker_runs(MAIN))
-    assert lines[0].startswith("| seed | EtE: best at the end (at 600,000) | episode length | StS: ")
-    seeds = sorted({int(p.parent.name.rpartition("-s")[2]) for p in MAIN.glob("walker2d-*/metrics.csv")})
+def grid_folder(grid: str) -> Path:
+    folder = REPRODUCTION / grid
+    if not folder.is_dir():
+        pytest.skip(f"{grid} is not committed")
+    return folder
+
+
+def at(metrics: list[dict], steps: float, column: str) -> float:
+    return next(r[column] for r in metrics if r["steps"] >= steps)
+
+
+@pytest.mark.parametrize("grid", GRIDS)
+def test_each_seed_has_a_row_with_each_runs_own_numbers(grid):
+    folder = grid_folder(grid)
+    script = load_script(REPRODUCTION / "seeds.py")
+    runs = committed(grid)
+    early = BUDGETS[grid] > EARLY
+    lines = script.table(script.walker_runs(folder))
+    best = "best at the end (at 600,000)" if early else "best at the end"
+    first = next(iter(runs))
+    assert lines[0].startswith(f"| seed | {first.replace('*', chr(92) + '*')}: {best} | episode length | ")
+    seeds = sorted({s for by_seed in runs.values() for s in by_seed})
     assert [int(line.split("|")[1]) for line in lines[2:]] == seeds
     for line in lines[2:]:
-        cells = [cell.strip() for cell in line.strip("| ").split("|")]
-        for i, condition in enumerate(CONDITIONS):
-            found, episode = cells[1 + 2 * i], cells[2 + 2 * i]
-            metrics = rows(condition, int(cells[0]))
+        cells = iter(cell.strip() for cell in line.strip("| ").split("|"))
+        seed = int(next(cells))
+        for condition, by_seed in runs.items():
+            found, episode = next(cells), next(cells)
+            error = next(cells) if condition != "EtE" else None
+            metrics = by_seed.get(seed)
             if metrics is None:
-                assert found == episode == ""
+                assert found == episode == "" and error in ("", None)
                 continue
-            early = next(r["best_post_fitness"] for r in metrics if r["steps"] >= 600_000)
-            assert found == f"{metrics[-1]['best_post_fitness']:.1f} ({early:.1f})"
+            expected = f"{metrics[-1]['best_post_fitness']:.1f}"
+            if early:
+                expected += f" ({at(metrics, EARLY, 'best_post_fitness'):.1f})"
+            assert found == expected
             last = metrics[-max(2, round(0.1 * len(metrics))) - 1:]
             per_generation = np.diff([r["steps_post"] for r in last]) / 3  # the authors' 3 post-evaluation episodes
             assert 0 < float(episode) <= 1000 and episode == f"{per_generation.mean():.0f}"
+            if error is not None:
+                assert error == f"{metrics[-1]['feature_mse_policy']:.3g}"
 
 
-def test_the_frozen_extractors_error_growth_is_tested_paired_over_every_sts_run():
-    script = load_script(MAIN.parent / "seeds.py")
-    summary = script.summary(script.walker_runs(MAIN))
-    runs = sorted(MAIN.glob("walker2d-*/metrics.csv"))
-    rising = 0
-    for path in runs:
-        metrics = read(path)
-        rising += metrics[-1]["best_post_fitness"] > next(r["best_post_fitness"] for r in metrics if r["steps"] >= 1_500_000)
-    assert summary[0].startswith(f"- The best fitness still rose in the last quarter of the budget in {rising} of {len(runs)} ")
-    assert summary[1].startswith(f"- Spearman's ρ over the {len(runs)} runs")
-    frozen = [m for m in (rows("StS", s) for s in range(1, 11)) if m is not None]
-    before = np.array([next(r["feature_mse_policy"] for r in m if r["steps"] >= 600_000) for m in frozen])
-    after = np.array([m[-1]["feature_mse_policy"] for m in frozen])
-    assert summary[2].endswith(
-        f"larger at the end in {(after > before).sum()} of {len(frozen)} runs "
-        f"(Wilcoxon signed-rank, p = {wilcoxon(after, before).pvalue:.2g})"
-    )
+@pytest.mark.parametrize("grid", GRIDS)
+def test_the_summary_tests_each_extractors_error_over_its_own_runs(grid):
+    folder = grid_folder(grid)
+    script = load_script(REPRODUCTION / "seeds.py")
+    summary = script.summary(script.walker_runs(folder))
+    runs = committed(grid)
+    every = [m for by_seed in runs.values() for m in by_seed.values()]
+    early = BUDGETS[grid] > EARLY
+    rising = sum(m[-1]["best_post_fitness"] > at(m, 0.75 * BUDGETS[grid], "best_post_fitness") for m in every)
+    assert summary[0].startswith(f"- The best fitness still rose in the last quarter of the budget in {rising} of {len(every)} ")
+    assert summary[1].startswith(f"- Spearman's ρ over the {len(every)} runs, ")
+    assert ("best at 600,000 steps against best at the end" in summary[1]) == early
+    lines = iter(summary[2:])
+    for condition, by_seed in runs.items():
+        group = list(by_seed.values())
+        if condition == "EtE" or len(group) < 2:
+            continue
+        finals = [m[-1]["best_post_fitness"] for m in group]
+        after = np.array([m[-1]["feature_mse_policy"] for m in group])
+        line = next(lines)
+        assert line.startswith(f"- {condition.replace('*', chr(92) + '*')}'s ")
+        if condition.endswith("*"):
+            rho = spearmanr(after, finals)
+            assert line.endswith(f"over its {len(group)} runs: Spearman's ρ {rho.statistic:+.2f} (p = {rho.pvalue:.2g})")
+            continue
+        before = np.array([at(m, EARLY if early else 0, "feature_mse_policy") for m in group])
+        assert f"at {'600,000 steps' if early else 'the start'} and at the end" in line
+        assert line.endswith(
+            f"larger at the end in {(after > before).sum()} of {len(group)} runs "
+            f"(Wilcoxon signed-rank, p = {wilcoxon(after, before).pvalue:.2g})"
+        )
+    assert next(lines, None) is None

@@ -19,10 +19,11 @@ says it grows, which the end-of-budget comparison with the * twin does not test)
 from __future__ import annotations
 
 import sys
+from itertools import permutations
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import spearmanr, wilcoxon
+from scipy.stats import rankdata, spearmanr, wilcoxon
 
 from evofeat.analysis.claims import markdown_escaped
 from evofeat.analysis.report import analyse, value_at
@@ -31,6 +32,21 @@ from evofeat.rundir.runs import RunState
 
 EARLY = 600_000  # the treatment grid's budget: the main grid's StS and StS* seeds went on from it
 END_SHARE = 0.1  # the last tenth of a run's generations, for its episodes' length
+EXACT_UP_TO = 7  # runs; Spearman's p over all n! pairings up to here (5,040)
+
+
+def spearman(x: list[float], y: list[float]) -> tuple[float, float]:
+    """Spearman's ρ and its two-sided p. On a pair of 5 runs, scipy's t approximation gives ρ = 1 a
+    p of about 1e-24, where only 2 of the 5! pairings reach |ρ| = 1: up to EXACT_UP_TO runs the p
+    counts the pairings of the ranks at least as extreme."""
+    if len(x) > EXACT_UP_TO:
+        found = spearmanr(x, y)
+        return float(found.statistic), float(found.pvalue)
+    a, b = rankdata(x) - (len(x) + 1) / 2, rankdata(y) - (len(y) + 1) / 2
+    scale = np.sqrt((a @ a) * (b @ b))
+    rho = a @ b / scale
+    every = np.array(list(permutations(b))) @ a / scale
+    return float(rho), float(np.mean(np.abs(every) >= abs(rho) - 1e-12))
 
 
 def episode_length(run: RunState) -> float:
@@ -84,7 +100,7 @@ def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
     runs = [r for by_seed in by_condition.values() for r in by_seed.values()]
     finals = [r.best for r in runs]
     early = went_past_early(by_condition)
-    episodes = spearmanr([episode_length(r) for r in runs], finals)
+    episodes = spearman([episode_length(r) for r in runs], finals)
     late = [r.best / value_at(r, 0.75 * r.config.run.steps, "best_post_fitness") for r in runs]
     lines = [
         f"- The best fitness still rose in the last quarter of the budget in {sum(g > 1 for g in late)} of {len(runs)} "
@@ -92,11 +108,11 @@ def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
     ]
     standing = ""
     if early:
-        rho = spearmanr([value_at(r, EARLY, "best_post_fitness") for r in runs], finals)
-        standing = f"best at 600,000 steps against best at the end: {rho.statistic:+.2f} (p = {rho.pvalue:.2g}); "
+        rho, p = spearman([value_at(r, EARLY, "best_post_fitness") for r in runs], finals)
+        standing = f"best at 600,000 steps against best at the end: {rho:+.2f} (p = {p:.2g}); "
     lines.append(
         f"- Spearman's ρ over the {len(runs)} runs, {standing}the centroid's episode length at the end against "
-        f"best at the end: {episodes.statistic:+.2f} (p = {episodes.pvalue:.2g})"
+        f"best at the end: {episodes[0]:+.2f} (p = {episodes[1]:.2g})"
     )
     since = "600,000 steps" if early else "the start"
     for c, by_seed in by_condition.items():
@@ -104,10 +120,10 @@ def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
         if not condition.uses_extractor or len(group) < 2:
             continue
         if condition.continual:
-            rho = spearmanr([final_error(r) for r in group], [r.best for r in group])
+            rho, p = spearman([final_error(r) for r in group], [r.best for r in group])
             lines.append(
                 f"- {markdown_escaped(c)}'s final extractor error against its best at the end, over its {len(group)} runs: "
-                f"Spearman's ρ {rho.statistic:+.2f} (p = {rho.pvalue:.2g})"
+                f"Spearman's ρ {rho:+.2f} (p = {p:.2g})"
             )
             continue
         before = np.array([value_at(r, EARLY if early else 0, "feature_mse_policy") for r in group])

@@ -2,6 +2,7 @@
 each cell is the run's metrics.csv read directly, and the summary's tests are over the right runs."""
 
 import csv
+from itertools import permutations
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,26 @@ def grid_folder(grid: str) -> Path:
     if not folder.is_dir():
         pytest.skip(f"{grid} is not committed")
     return folder
+
+
+def spearman_p(x: list[float], y: list[float]) -> float:
+    """Spearman's two-sided p: scipy's t approximation from 8 runs on, else the share of all
+    pairings of y with x whose |ρ| reaches the observed one."""
+    rho = spearmanr(x, y).statistic
+    if len(x) > 7:
+        return spearmanr(x, y).pvalue
+    every = [abs(spearmanr(x, list(z)).statistic) for z in permutations(y)]
+    return float(np.mean(np.array(every) >= abs(rho) - 1e-12))
+
+
+def test_spearmans_p_on_few_runs_counts_the_pairings():
+    script = load_script(REPRODUCTION / "seeds.py")
+    assert script.spearman([1, 2, 3, 4, 5], [2, 4, 8, 16, 32]) == pytest.approx((1.0, 2 / 120))
+    rng = np.random.default_rng(0)
+    for n in (4, 6, 7, 9, 12):
+        x, y = rng.normal(size=n).tolist(), rng.normal(size=n).tolist()
+        rho, p = script.spearman(x, y)
+        assert rho == pytest.approx(spearmanr(x, y).statistic) and p == pytest.approx(spearman_p(x, y))
 
 
 def at(metrics: list[dict], steps: float, column: str) -> float:
@@ -99,8 +120,8 @@ def test_the_summary_tests_each_extractors_error_over_its_own_runs(grid):
         line = next(lines)
         assert line.startswith(f"- {condition.replace('*', chr(92) + '*')}'s ")
         if condition.endswith("*"):
-            rho = spearmanr(after, finals)
-            assert line.endswith(f"over its {len(group)} runs: Spearman's ρ {rho.statistic:+.2f} (p = {rho.pvalue:.2g})")
+            rho, p = spearmanr(after, finals).statistic, spearman_p(after, finals)
+            assert line.endswith(f"over its {len(group)} runs: Spearman's ρ {rho:+.2f} (p = {p:.2g})")
             continue
         before = np.array([at(m, EARLY if early else 0, "feature_mse_policy") for m in group])
         assert f"at {'600,000 steps' if early else 'the start'} and at the end" in line

@@ -38,3 +38,12 @@ def test_the_readme_has_a_claims_table_and_the_reproduction_page_the_treatment_t
 def test_each_generated_block_of_the_pages_is_what_the_committed_runs_give_today(page):
     text = page.read_text()
     assert load_refresh().refreshed(text) == text
+
+
+@pytest.mark.parametrize("page", load_refresh().pages(), ids=lambda p: p.name)
+def test_each_claims_table_has_the_command_that_gives_it_on_its_page(page):
+    text = page.read_text()
+    words = " ".join(text.split())  # a command may wrap across lines
+    for m in load_refresh().BLOCK.finditer(text):
+        if m[2] == "claims":
+            assert f"evofeat report {m[3]} --claims" in words

@@ -100,7 +100,7 @@ def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
     runs = [r for by_seed in by_condition.values() for r in by_seed.values()]
     finals = [r.best for r in runs]
     early = went_past_early(by_condition)
-    episodes = spearman([episode_length(r) for r in runs], finals)
+    rho_episodes, p_episodes = spearman([episode_length(r) for r in runs], finals)
     late = [r.best / value_at(r, 0.75 * r.config.run.steps, "best_post_fitness") for r in runs]
     lines = [
         f"- The best fitness still rose in the last quarter of the budget in {sum(g > 1 for g in late)} of {len(runs)} "
@@ -112,7 +112,7 @@ def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
         standing = f"best at 600,000 steps against best at the end: {rho:+.2f} (p = {p:.2g}); "
     lines.append(
         f"- Spearman's ρ over the {len(runs)} runs, {standing}the centroid's episode length at the end against "
-        f"best at the end: {episodes[0]:+.2f} (p = {episodes[1]:.2g})"
+        f"best at the end: {rho_episodes:+.2f} (p = {p_episodes:.2g})"
     )
     since = "600,000 steps" if early else "the start"
     for c, by_seed in by_condition.items():

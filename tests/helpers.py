@@ -120,19 +120,19 @@ def as_from_a_terminal() -> None:
         signal.signal(sig, signal.SIG_DFL)
 
 
-def start(*args, cwd=None):
+def start(*args, cwd=None, env=None):
     """`evofeat ARGS` as a user starts it from a terminal, unbuffered so its output can be read as
-    it comes."""
-    env = user_env(COLUMNS="200", PYTHONUNBUFFERED="1")
+    it comes; `env`: variables to add to the user's."""
+    env = user_env(COLUMNS="200", PYTHONUNBUFFERED="1", **(env or {}))
     return subprocess.Popen(
         [*COMMAND, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd,
         preexec_fn=as_from_a_terminal,
     )
 
 
-def evofeat(*args, cwd=None):
+def evofeat(*args, cwd=None, env=None):
     """`evofeat ARGS` run to its end."""
-    process = start(*args, cwd=cwd)
+    process = start(*args, cwd=cwd, env=env)
     out, err = process.communicate(timeout=300)
     return subprocess.CompletedProcess(process.args, process.returncode, out, err)
 

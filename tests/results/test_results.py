@@ -1,49 +1,47 @@
 """Everything under results/ is reproducible, not just stored: the first generations of one run of
 each committed grid, trained again from its own config.toml by today's code, give its committed
-metrics.csv bit for bit (time columns dropped)."""
+metrics.csv bit for bit (time columns dropped). The run trains with the floating-point kernels it
+was trained with (evofeat.rundir.kernels): natively where they are this machine's, forced where
+this machine has more (an AVX2 run on an AVX-512 machine), skipped where it has fewer."""
 
 import json
 from pathlib import Path
 
 import pytest
 
-from evofeat.config import load_config
-from evofeat.rundir.records import RECORDS_FILE, cpu_kernels
+from evofeat.rundir.kernels import cpu_kernels, kernels_env
+from evofeat.rundir.records import RECORDS_FILE
 from evofeat.rundir.store import RunStore
-from evofeat.training.trainer import Trainer
-from helpers import CLOCK_COLUMNS
+from helpers import CLOCK_COLUMNS, evofeat
 
 RESULTS = Path(__file__).resolve().parents[2] / "results"
 GENERATIONS = 3
+KERNELS = ("torch_cpu_capability", "openblas_kernel")
+# results/figure3-small predates the kernels' record. These are its machine's: its runs were
+# recomputed bit for bit natively on AVX2, OpenBLAS Haswell machines (2026-12-19 to 2026-12-22),
+# and on an AVX-512 one forced to these kernels, but not natively (docs/reproduction.md#status).
+UNRECORDED = {"torch_cpu_capability": "AVX2", "openblas_kernel": "Haswell"}
 
 
 def recorded_kernels(run: Path) -> dict:
-    """The processor and kernels of the process that trained the run, where its record says."""
+    """The kernels of the process that started the run, from its record."""
     path = run / RECORDS_FILE
-    if not path.exists():
-        return {}
-    first = json.loads(path.read_text().splitlines()[0])
-    return {k: first[k] for k in cpu_kernels() if k in first}
-
-
-def kernels_differ(run: Path) -> dict:
-    """The recorded kernels that pick the run's bits and are not this machine's, as (then, here).
-    torch's instruction set counts only for a run whose extractor trains with torch: with the
-    numpy training every product is numpy's (OpenBLAS), and the raw × 5 runs of an AVX-512 machine
-    and the main grid's of an AVX2 one agree bit for bit (docs/reproduction.md#status)."""
-    here = cpu_kernels()
-    config = load_config(run / "config.toml")
-    uses_torch = config.run.condition != "EtE" and config.features.training == "torch"
-    picking = {"openblas_kernel"} | ({"torch_cpu_capability"} if uses_torch else set())
-    return {k: (v, here[k]) for k, v in recorded_kernels(run).items() if k in picking and v != here[k]}
+    first = json.loads(path.read_text().splitlines()[0]) if path.exists() else {}
+    return {k: first[k] for k in KERNELS} if all(k in first for k in KERNELS) else UNRECORDED
 
 
 def first_run_of_each_grid() -> list[Path]:
-    """Per grid, its first run that this machine's kernels can recompute bit for bit, else its first
-    run (skipped): a grid that went on across machines holds runs of each machine's kernels."""
+    """Per grid, its first run of this machine's own kernels, else its first run whose kernels this
+    machine can be made to use, else its first run (skipped): a grid that went on across machines
+    holds runs of each machine's kernels."""
+    here = cpu_kernels()
+
+    def how_far(run: Path) -> int:
+        env = kernels_env(recorded_kernels(run), here)
+        return 0 if env == {} else 1 if env is not None else 2
+
     grids = sorted({config.parent.parent for config in RESULTS.glob("**/config.toml")})
-    runs = [sorted(p.parent for p in grid.glob("*/config.toml")) for grid in grids]
-    return [next((run for run in grid if not kernels_differ(run)), grid[0]) for grid in runs]
+    return [min(sorted(p.parent for p in grid.glob("*/config.toml")), key=how_far) for grid in grids]
 
 
 def without_clock(rows, columns):
@@ -53,14 +51,17 @@ def without_clock(rows, columns):
 
 @pytest.mark.parametrize("run", first_run_of_each_grid(), ids=lambda p: str(p.relative_to(RESULTS)))
 def test_committed_run_is_recomputed_by_todays_code(tmp_path, run):
-    different = kernels_differ(run)
-    if different:
-        pytest.skip(f"{run.name} was trained with other floating-point kernels ({different}): bits cannot agree")
+    recorded, here = recorded_kernels(run), cpu_kernels()
+    env = kernels_env(recorded, here)
+    if env is None:
+        pytest.skip(f"{run.name} was trained with kernels {recorded} that this machine ({here}) cannot run")
     committed = RunStore(run).read_metrics()[:GENERATIONS]
     budget = int(committed[-1]["steps"])
-    config = load_config(run / "config.toml", {("run", "steps"): budget, ("parallel", "backend"): "serial"})
-    store = RunStore.create(tmp_path / run.name, config.resolved())
-    Trainer(config, store).run()
+    result = evofeat("train", run / "config.toml", "--steps", budget, "--backend", "serial", "--out", tmp_path, env=env)
+    assert result.returncode == 0, result.stderr
+    again = RunStore(tmp_path / run.name)
+    first = json.loads((again.path / RECORDS_FILE).read_text().splitlines()[0])
+    assert {k: first[k] for k in KERNELS} == recorded, f"the forcing {env} did not take"
     # the committed file's columns: a column added since (feature_drift) was not computed then
     columns = (run / "metrics.csv").read_text().partition("\n")[0].split(",")
-    assert without_clock(store.read_metrics(), columns) == without_clock(committed, columns)
+    assert without_clock(again.read_metrics(), columns) == without_clock(committed, columns)

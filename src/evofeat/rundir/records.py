@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from evofeat._version import __version__
+from evofeat.rundir.kernels import cpu_kernels
 from evofeat.rundir.store import RunStore, writing
 
 LIBRARIES = ("numpy", "torch", "pybullet", "gymnasium", "ray")
@@ -41,27 +42,6 @@ def _version(name: str) -> str | None:
         return importlib.metadata.version(name)
     except importlib.metadata.PackageNotFoundError:
         return None
-
-
-def cpu_kernels() -> dict[str, str | None]:
-    """What picks the bits of floating-point results besides the code: the processor, the
-    instruction set torch dispatches to and OpenBLAS's kernel. Runs agree bit for bit across
-    machines only where these agree (docs/design.md#determinism)."""
-    import threadpoolctl
-    import torch
-
-    blas = [i.get("architecture") for i in threadpoolctl.threadpool_info() if i.get("internal_api") == "openblas"]
-    model = None
-    try:
-        with open("/proc/cpuinfo") as fh:
-            model = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), None)
-    except OSError:
-        pass
-    return {
-        "cpu": model or platform.processor() or None,
-        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
-        "openblas_kernel": blas[0] if blas else None,
-    }
 
 
 def record(run_dir: str | Path, action: str) -> None:

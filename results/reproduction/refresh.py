@@ -28,7 +28,8 @@ from evofeat.errors import EvofeatError
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
-BLOCK = re.compile(r"(<!-- (claims|treatments|seeds|walltimes): (\S+(?: \S+)*) -->\n)(.*?)(\n<!-- /\2 -->)", re.S)
+# a block's text may be empty, as a new block is: its end marker then follows the start's line
+BLOCK = re.compile(r"(<!-- (claims|treatments|seeds|walltimes): (\S+(?: \S+)*) -->\n)(.*?)\n?(<!-- /\2 -->)", re.S)
 
 
 def _script(name: str):
@@ -50,7 +51,7 @@ def block_text(kind: str, folders: str) -> str:
 
 def refreshed(text: str) -> str:
     """`text` with each of its blocks computed again from its folder."""
-    return BLOCK.sub(lambda m: m[1] + block_text(m[2], m[3]) + m[5], text)
+    return BLOCK.sub(lambda m: m[1] + block_text(m[2], m[3]) + "\n" + m[5], text)
 
 
 def pages() -> list[Path]:

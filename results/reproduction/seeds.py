@@ -1,19 +1,20 @@
-"""A Walker2D grid seed by seed (docs/reproduction.md): each run's final best fitness, its best at
-the treatment grid's budget where the run went further, how long the centroid's episodes last at
-the end and the extractor's error on them, because the medians that the paper's test compares
-hide what the runs do.
+"""A grid of one environment seed by seed (docs/reproduction.md): each run's final best fitness,
+its best at the treatment grid's budget where a Walker2D run went further, how long the centroid's
+episodes last at the end and the extractor's error on them, because the medians that the paper's
+test compares hide what the runs do.
 
     python results/reproduction/seeds.py results/reproduction/walker2d-main
     python results/reproduction/seeds.py results/reproduction/walker2d-pairs
+    python results/reproduction/seeds.py results/reproduction/halfcheetah   # or racecar
 
 (refresh.py puts them into docs/reproduction.md.)
 
-Below the table: whether the runs were still improving at the end, how well a run's standing at
-600,000 steps predicts its end (Spearman's ρ over every run, where they went further), whether the
-fitness goes with longer episodes, whether a continual run's final error goes with its fitness, and
-whether each frozen extractor's error on the policy's data grows (Wilcoxon's signed-rank test,
-paired by run, from 600,000 steps, or from the start in a 600,000-step grid, to the end: claim (e)
-says it grows, which the end-of-budget comparison with the * twin does not test).
+Below the table: whether the runs were still improving at the end, how well a Walker2D run's
+standing at 600,000 steps predicts its end (Spearman's ρ over every run, where they went further),
+whether the fitness goes with longer episodes, whether a continual run's final error goes with its
+fitness, and whether each frozen extractor's error on the policy's data grows (Wilcoxon's
+signed-rank test, paired by run, from 600,000 steps, or from the start in a 600,000-step grid, to
+the end: claim (e) says it grows, which the end-of-budget comparison with the * twin does not test).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from evofeat.analysis.report import analyse, value_at
 from evofeat.config import Condition
 from evofeat.rundir.runs import RunState
 
-EARLY = 600_000  # the treatment grid's budget: the main grid's StS and StS* seeds went on from it
+EARLY = 600_000  # the Walker2D treatment grid's budget: the main grid's StS and StS* seeds went on from it
 END_SHARE = 0.1  # the last tenth of a run's generations, for its episodes' length
 EXACT_UP_TO = 7  # runs; Spearman's p over all n! pairings up to here (5,040)
 
@@ -56,15 +57,19 @@ def episode_length(run: RunState) -> float:
     return post / ((len(rows) - 1) * run.config.eval.post_episodes)
 
 
-def walker_runs(folder: Path) -> dict[str, dict[int, RunState]]:
-    """The folder's finished walker2d runs, by condition and seed."""
-    env = next(e for e in analyse(folder).envs if e.env == "walker2d")
-    return {c: {r.config.run.seed: r for r in runs} for c, runs in env.runs.items()}
+def grid_runs(folder: Path) -> dict[str, dict[int, RunState]]:
+    """The folder's finished runs, by condition and seed: a grid of one environment."""
+    envs = analyse(folder).envs
+    if len(envs) != 1:
+        raise SystemExit(f"seeds.py: {folder} holds runs of {len(envs)} environments; a grid has one")
+    return {c: {r.config.run.seed: r for r in runs} for c, runs in envs[0].runs.items()}
 
 
 def went_past_early(runs: dict[str, dict[int, RunState]]) -> bool:
-    """Whether the grid's budget exceeds the treatment grid's, so that its runs have a standing there."""
-    return any(r.config.run.steps > EARLY for by_seed in runs.values() for r in by_seed.values())
+    """Whether a Walker2D grid's budget exceeds the treatment grid's, so that its runs have a standing there."""
+    return any(
+        r.config.run.env == "walker2d" and r.config.run.steps > EARLY for by_seed in runs.values() for r in by_seed.values()
+    )
 
 
 def final_error(run: RunState) -> float:
@@ -138,7 +143,7 @@ def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
 
 
 def tables(folder: Path) -> str:
-    runs = walker_runs(folder)
+    runs = grid_runs(folder)
     return "\n".join([*table(runs), "", *summary(runs)])
 
 

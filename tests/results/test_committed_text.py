@@ -47,3 +47,15 @@ def test_each_claims_table_has_the_command_that_gives_it_on_its_page(page):
     for m in load_refresh().BLOCK.finditer(text):
         if m[2] == "claims":
             assert f"evofeat report {m[3]} --claims" in words
+
+
+def test_a_new_empty_block_is_filled_without_taking_the_text_after_it():
+    """A block written as its two markers alone, as a new page section starts it, is filled, and the
+    text up to the next block stays."""
+    seeds = "<!-- seeds: results/reproduction/halfcheetah -->\n<!-- /seeds -->"
+    text = f"{seeds}\n\nprose between\n\n{seeds}\n"
+    filled = load_refresh().refreshed(text)
+    table = load_refresh().block_text("seeds", "results/reproduction/halfcheetah")
+    block = f"<!-- seeds: results/reproduction/halfcheetah -->\n{table}\n<!-- /seeds -->"
+    assert filled == f"{block}\n\nprose between\n\n{block}\n"
+    assert load_refresh().refreshed(filled) == filled

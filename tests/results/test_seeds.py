@@ -1,5 +1,5 @@
-"""docs/reproduction.md's seed-by-seed tables of the Walker2D grids are what the committed runs hold:
-each cell is the run's metrics.csv read directly, and the summary's tests are over the right runs."""
+"""docs/reproduction.md's seed-by-seed tables of the grids are what the committed runs hold: each
+cell is the run's metrics.csv read directly, and the summary's tests are over the right runs."""
 
 import csv
 from itertools import permutations
@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 from scipy.stats import spearmanr, wilcoxon
 
 from helpers import load_script
@@ -15,20 +16,36 @@ REPRODUCTION = Path(__file__).resolve().parents[2] / "results" / "reproduction"
 GRIDS = {  # folder: its conditions, as named in the table and in the run folders
     "walker2d-main": {"EtE": "EtE", "StS": "StS", "StS*": "StS-star"},
     "walker2d-pairs": {c: c.replace("*", "-star") for c in ("AE", "AE*", "AE-FM", "AE-FM*", "FStS", "FStS*")},
+    "halfcheetah": {"EtE": "EtE", "StS*": "StS-star"},
+    "racecar": {"EtE": "EtE", "StS*": "StS-star"},
 }
-BUDGETS = {"walker2d-main": 2_000_000, "walker2d-pairs": 600_000}  # docs/reproduction.md
-EARLY = 600_000
+BUDGETS = {"walker2d-main": 2_000_000, "walker2d-pairs": 600_000, "halfcheetah": 1_000_000, "racecar": 1_000_000}
+EARLY = 600_000  # the Walker2D treatment grid's budget, a standing the Walker2D grids past it report
 
 
 def read(path: Path) -> list[dict]:
     return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(path.open())]
 
 
+def env_of(grid: str) -> str:
+    return grid.partition("-")[0] if grid.startswith("walker2d") else grid
+
+
+def eval_settings(grid: str) -> dict:
+    """The [eval] table of the grid's first run, as its config.toml says."""
+    first = sorted((REPRODUCTION / grid).glob("*/config.toml"))[0]
+    return tomllib.loads(first.read_text())["eval"]
+
+
+def went_past_early(grid: str) -> bool:
+    return env_of(grid) == "walker2d" and BUDGETS[grid] > EARLY
+
+
 def committed(grid: str) -> dict[str, dict[int, list[dict]]]:
     """The grid's runs' metrics by condition and seed, for the conditions it holds."""
     runs = {}
     for condition, slug in GRIDS[grid].items():
-        paths = sorted((REPRODUCTION / grid).glob(f"walker2d-{slug}-s[0-9]*/metrics.csv"))
+        paths = sorted((REPRODUCTION / grid).glob(f"{env_of(grid)}-{slug}-s[0-9]*/metrics.csv"))
         if paths:
             runs[condition] = {int(p.parent.name.rpartition("-s")[2]): read(p) for p in paths}
     return runs
@@ -70,8 +87,9 @@ def test_each_seed_has_a_row_with_each_runs_own_numbers(grid):
     folder = grid_folder(grid)
     script = load_script(REPRODUCTION / "seeds.py")
     runs = committed(grid)
-    early = BUDGETS[grid] > EARLY
-    lines = script.table(script.walker_runs(folder))
+    early = went_past_early(grid)
+    settings = eval_settings(grid)
+    lines = script.table(script.grid_runs(folder))
     best = "best at the end (at 600,000)" if early else "best at the end"
     first = next(iter(runs))
     assert lines[0].startswith(f"| seed | {first.replace('*', chr(92) + '*')}: {best} | episode length | ")
@@ -92,8 +110,8 @@ def test_each_seed_has_a_row_with_each_runs_own_numbers(grid):
                 expected += f" ({at(metrics, EARLY, 'best_post_fitness'):.1f})"
             assert found == expected
             last = metrics[-max(2, round(0.1 * len(metrics))) - 1:]
-            per_generation = np.diff([r["steps_post"] for r in last]) / 3  # the authors' 3 post-evaluation episodes
-            assert 0 < float(episode) <= 1000 and episode == f"{per_generation.mean():.0f}"
+            per_generation = np.diff([r["steps_post"] for r in last]) / settings["post_episodes"]
+            assert 0 < float(episode) <= settings["max_steps"] and episode == f"{per_generation.mean():.0f}"
             if error is not None:
                 assert error == f"{metrics[-1]['feature_mse_policy']:.3g}"
 
@@ -102,10 +120,10 @@ def test_each_seed_has_a_row_with_each_runs_own_numbers(grid):
 def test_the_summary_tests_each_extractors_error_over_its_own_runs(grid):
     folder = grid_folder(grid)
     script = load_script(REPRODUCTION / "seeds.py")
-    summary = script.summary(script.walker_runs(folder))
+    summary = script.summary(script.grid_runs(folder))
     runs = committed(grid)
     every = [m for by_seed in runs.values() for m in by_seed.values()]
-    early = BUDGETS[grid] > EARLY
+    early = went_past_early(grid)
     rising = sum(m[-1]["best_post_fitness"] > at(m, 0.75 * BUDGETS[grid], "best_post_fitness") for m in every)
     assert summary[0].startswith(f"- The best fitness still rose in the last quarter of the budget in {rising} of {len(every)} ")
     assert summary[1].startswith(f"- Spearman's ρ over the {len(every)} runs, ")

@@ -106,11 +106,14 @@ def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
     finals = [r.best for r in runs]
     early = went_past_early(by_condition)
     rho_episodes, p_episodes = spearman([episode_length(r) for r in runs], finals)
-    late = [r.best / value_at(r, 0.75 * r.config.run.steps, "best_post_fitness") for r in runs]
-    lines = [
-        f"- The best fitness still rose in the last quarter of the budget in {sum(g > 1 for g in late)} of {len(runs)} "
-        f"runs (the median run's best at the end is {np.median(late):.2f} times its best at three quarters)",
-    ]
+    at_three_quarters = [value_at(r, 0.75 * r.config.run.steps, "best_post_fitness") for r in runs]
+    rising = sum(r.best > b for r, b in zip(runs, at_three_quarters))
+    # a ratio of fitnesses says how much only where they are positive (BipedalWalker's can be negative)
+    ratio = (
+        f" (the median run's best at the end is {np.median(np.divide(finals, at_three_quarters)):.2f} times its best at "
+        "three quarters)" if min(at_three_quarters) > 0 else ""
+    )
+    lines = [f"- The best fitness still rose in the last quarter of the budget in {rising} of {len(runs)} runs{ratio}"]
     standing = ""
     if early:
         rho, p = spearman([value_at(r, EARLY, "best_post_fitness") for r in runs], finals)

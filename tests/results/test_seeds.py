@@ -18,8 +18,12 @@ GRIDS = {  # folder: its conditions, as named in the table and in the run folder
     "walker2d-pairs": {c: c.replace("*", "-star") for c in ("AE", "AE*", "AE-FM", "AE-FM*", "FStS", "FStS*")},
     "halfcheetah": {"EtE": "EtE", "StS*": "StS-star"},
     "racecar": {"EtE": "EtE", "StS*": "StS-star"},
+    "bipedal-hardcore": {"EtE": "EtE", "StS*": "StS-star"},
 }
-BUDGETS = {"walker2d-main": 2_000_000, "walker2d-pairs": 600_000, "halfcheetah": 1_000_000, "racecar": 1_000_000}
+BUDGETS = {
+    "walker2d-main": 2_000_000, "walker2d-pairs": 600_000, "halfcheetah": 1_000_000, "racecar": 1_000_000,
+    "bipedal-hardcore": 1_000_000,
+}
 EARLY = 600_000  # the Walker2D treatment grid's budget, a standing the Walker2D grids past it report
 
 

@@ -107,7 +107,7 @@ def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
     early = went_past_early(by_condition)
     rho_episodes, p_episodes = spearman([episode_length(r) for r in runs], finals)
     at_three_quarters = [value_at(r, 0.75 * r.config.run.steps, "best_post_fitness") for r in runs]
-    rising = sum(r.best > b for r, b in zip(runs, at_three_quarters))
+    rising = sum(f > b for f, b in zip(finals, at_three_quarters))
     # a ratio of fitnesses says how much only where they are positive (BipedalWalker's can be negative)
     ratio = (
         f" (the median run's best at the end is {np.median(np.divide(finals, at_three_quarters)):.2f} times its best at "

@@ -20,7 +20,7 @@ GRIDS = {  # folder: its conditions, as named in the table and in the run folder
     "racecar": {"EtE": "EtE", "StS*": "StS-star"},
     "bipedal-hardcore": {"EtE": "EtE", "StS*": "StS-star"},
 }
-BUDGETS = {
+BUDGETS = {  # docs/reproduction.md
     "walker2d-main": 2_000_000, "walker2d-pairs": 600_000, "halfcheetah": 1_000_000, "racecar": 1_000_000,
     "bipedal-hardcore": 1_000_000,
 }
@@ -31,14 +31,13 @@ def read(path: Path) -> list[dict]:
     return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(path.open())]
 
 
+def first_config(grid: str) -> dict:
+    """The config.toml of the grid's first run: a grid's runs share their environment and [eval]."""
+    return tomllib.loads(sorted((REPRODUCTION / grid).glob("*/config.toml"))[0].read_text())
+
+
 def env_of(grid: str) -> str:
-    return grid.partition("-")[0] if grid.startswith("walker2d") else grid
-
-
-def eval_settings(grid: str) -> dict:
-    """The [eval] table of the grid's first run, as its config.toml says."""
-    first = sorted((REPRODUCTION / grid).glob("*/config.toml"))[0]
-    return tomllib.loads(first.read_text())["eval"]
+    return first_config(grid)["run"]["env"]
 
 
 def went_past_early(grid: str) -> bool:
@@ -92,7 +91,7 @@ def test_each_seed_has_a_row_with_each_runs_own_numbers(grid):
     script = load_script(REPRODUCTION / "seeds.py")
     runs = committed(grid)
     early = went_past_early(grid)
-    settings = eval_settings(grid)
+    settings = first_config(grid)["eval"]
     lines = script.table(script.grid_runs(folder))
     best = "best at the end (at 600,000)" if early else "best at the end"
     first = next(iter(runs))

@@ -12,12 +12,11 @@ from collections.abc import Mapping
 AVX, AVX2, AVX512 = 1, 2, 3
 TORCH_LEVELS = {"AVX2": AVX2, "AVX512": AVX512}  # torch.backends.cpu.get_cpu_capability()
 OPENBLAS_LEVELS = {"Sandybridge": AVX, "Haswell": AVX2, "Zen": AVX2, "SkylakeX": AVX512, "Cooperlake": AVX512}
-# each library's own switch, read when it loads: ATen's kernels, oneDNN's (torch's float32 matmuls
-# and linear layers go through it), MKL's, and numpy's SIMD loops above the level
-TORCH_ENV = {
-    "AVX2": {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"},
-    "AVX512": {"ATEN_CPU_CAPABILITY": "avx512", "ONEDNN_MAX_CPU_ISA": "AVX512_CORE", "MKL_ENABLE_INSTRUCTIONS": "AVX512"},
-}
+# AVX2 is the one capability a machine's torch can be lowered to: torch names none between AVX2 and
+# AVX512, and an AVX512 run on an AVX512 machine needs nothing. Each library's own switch, read when
+# it loads: ATen's kernels, oneDNN's (torch's float32 matmuls and linear layers go through it),
+# MKL's, and numpy's SIMD loops above AVX2
+TORCH_AVX2_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"}
 NUMPY_ABOVE_AVX2 = ("AVX512", "X86_V4")  # name prefixes of numpy's dispatch targets past AVX2
 
 
@@ -59,10 +58,10 @@ def kernels_env(recorded: Mapping[str, str | None], here: Mapping[str, str | Non
     env: dict[str, str] = {}
     capability = recorded.get("torch_cpu_capability")
     if capability != here.get("torch_cpu_capability"):
-        if capability not in TORCH_ENV or TORCH_LEVELS[capability] > level:
+        if capability != "AVX2" or level < AVX2:
             return None
-        env.update(TORCH_ENV[capability])
-        if TORCH_LEVELS[capability] <= AVX2 and (targets := _numpy_targets_above_avx2()):
+        env.update(TORCH_AVX2_ENV)
+        if targets := _numpy_targets_above_avx2():
             env["NPY_DISABLE_CPU_FEATURES"] = " ".join(targets)
     blas = recorded.get("openblas_kernel")
     if blas != here.get("openblas_kernel"):

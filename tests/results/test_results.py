@@ -24,10 +24,12 @@ UNRECORDED = {"torch_cpu_capability": "AVX2", "openblas_kernel": "Haswell"}
 
 
 def recorded_kernels(run: Path) -> dict:
-    """The kernels of the process that started the run, from its record."""
+    """The kernels of the process that started the run, and the limits it ran under (none before
+    the record kept them), from its record."""
     path = run / RECORDS_FILE
     first = json.loads(path.read_text().splitlines()[0]) if path.exists() else {}
-    return {k: first[k] for k in KERNELS} if all(k in first for k in KERNELS) else UNRECORDED
+    kernels = {k: first[k] for k in KERNELS} if all(k in first for k in KERNELS) else UNRECORDED
+    return {**kernels, "kernel_limits": first.get("kernel_limits", {})}
 
 
 def first_run_of_each_grid() -> list[Path]:
@@ -61,7 +63,8 @@ def test_committed_run_is_recomputed_by_todays_code(tmp_path, run):
     assert result.returncode == 0, result.stderr
     again = RunStore(tmp_path / run.name)
     first = json.loads((again.path / RECORDS_FILE).read_text().splitlines()[0])
-    assert {k: first[k] for k in KERNELS} == recorded, f"the forcing {env} did not take"
+    assert {k: first[k] for k in KERNELS} == {k: recorded[k] for k in KERNELS}, f"the forcing {env} did not take"
+    assert recorded["kernel_limits"].items() <= first["kernel_limits"].items()
     # the committed file's columns: a column added since (feature_drift) was not computed then
     columns = (run / "metrics.csv").read_text().partition("\n")[0].split(",")
     assert without_clock(again.read_metrics(), columns) == without_clock(committed, columns)

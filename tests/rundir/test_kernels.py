@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from evofeat.rundir.kernels import cpu_kernels, kernels_env
+from evofeat.rundir.kernels import LIMITS, cpu_kernels, kernels_env
 
 AVX512_MACHINE = {"cpu": "x", "torch_cpu_capability": "AVX512", "openblas_kernel": "SkylakeX"}
 AVX2_MACHINE = {"cpu": "y", "torch_cpu_capability": "AVX2", "openblas_kernel": "Haswell"}
@@ -48,4 +48,23 @@ def test_a_process_under_the_forcing_reports_the_forced_kernels():
     probe = "from evofeat.rundir.kernels import cpu_kernels; import json; print(json.dumps(cpu_kernels()))"
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
                          env={**os.environ, **env}).stdout
-    assert json.loads(out) == lowest
+    assert json.loads(out) == {**lowest, "kernel_limits": {**here["kernel_limits"], **env}}
+
+
+def test_a_recorded_limit_is_kept_where_the_kernels_are_this_machines_own():
+    """A process whose oneDNN alone was lowered names the same torch capability as an unlowered
+    one, and computes other bits: only its limits tell them apart, and its recomputation needs them."""
+    lowered = {**AVX512_MACHINE, "kernel_limits": {"ONEDNN_MAX_CPU_ISA": "AVX2"}}
+    assert kernels_env(lowered, AVX512_MACHINE) == {"ONEDNN_MAX_CPU_ISA": "AVX2"}
+    assert kernels_env({**AVX2_MACHINE, "kernel_limits": {"ONEDNN_MAX_CPU_ISA": "AVX2"}}, AVX512_MACHINE) == {
+        **kernels_env(AVX2_MACHINE, AVX512_MACHINE), "ONEDNN_MAX_CPU_ISA": "AVX2"}
+    assert kernels_env(lowered, AVX2_MACHINE) is None
+
+
+def test_a_process_records_the_limits_it_was_started_under_and_no_others():
+    probe = "from evofeat.rundir.kernels import cpu_kernels; import json; print(json.dumps(cpu_kernels()))"
+    clean = {k: v for k, v in os.environ.items() if k not in LIMITS}
+    for limits in ({}, {"ONEDNN_MAX_CPU_ISA": "AVX2"}):
+        out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                             env={**clean, **limits}).stdout
+        assert json.loads(out)["kernel_limits"] == limits

@@ -6,7 +6,8 @@
   docs/*.md becomes `evofeat report FOLDER [FOLDER ...] --claims` again;
 - every block `<!-- treatments: FOLDER -->` ... `<!-- /treatments -->` becomes treatments.py's
   tables of FOLDER, every `<!-- seeds: FOLDER -->` block seeds.py's and every
-  `<!-- walltimes: FOLDER -->` block walltimes.py's;
+  `<!-- walltimes: FOLDER -->` block walltimes.py's, and every `<!-- inputs: FOLDER FOLDER ... -->`
+  block inputs.py's of its folders;
 - every committed report under results/reproduction/ (a `report/` folder beside the runs) is
   written again, in the figure formats it holds.
 
@@ -29,7 +30,7 @@ from evofeat.errors import EvofeatError
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 # a block's text may be empty, as a new block is: its end marker then follows the start's line
-BLOCK = re.compile(r"(<!-- (claims|treatments|seeds|walltimes): (\S+(?: \S+)*) -->\n)(.*?)\n?(<!-- /\2 -->)", re.S)
+BLOCK = re.compile(r"(<!-- (claims|treatments|seeds|walltimes|inputs): (\S+(?: \S+)*) -->\n)(.*?)\n?(<!-- /\2 -->)", re.S)
 
 
 def _script(name: str):
@@ -41,9 +42,11 @@ def _script(name: str):
 
 
 def block_text(kind: str, folders: str) -> str:
-    """A block's text; a claims block may name several folders, the others one."""
+    """A block's text; a claims or inputs block may name several folders, the others one."""
     if kind == "claims":
         return claims_table(*(REPO / folder for folder in folders.split()))
+    if kind == "inputs":
+        return _script(kind).tables(*(REPO / folder for folder in folders.split()))
     if kind in ("treatments", "seeds"):
         return _script(kind).tables(REPO / folders)
     return _script("walltimes").table(REPO / folders)

@@ -84,3 +84,7 @@ for env in halfcheetah racecar bipedal-hardcore; do
     wait "$sts" && wait "$ete"
   done
 done
+# 5. the racecar's input check (docs/reproduction.md#racecar): StS* on EtE's input treatment,
+#    running statistics, so that StS* against EtE changes the extractor alone
+authors racecar-running racecar --conditions "StS*" --set run.steps=1000000 --seeds 1,2,3,4,5 \
+  --set policy.input=running --set policy.input_scale=1

@@ -158,12 +158,13 @@ FAKE_BUDGET = 1000
 
 def fake_run(
     folder, condition, seed, final, budget=FAKE_BUDGET, generations=4, mse=0.5, reached=1.0, counts="all", wall_times=None,
-    env="walker2d",
+    env="walker2d", settings=None,
 ):
     """A run directory that got to `reached` of its budget (of `counts` steps, run.budget_counts),
     its best fitness so far climbing linearly to `final`; `wall_times`: each generation's wall_time
-    (default 0)."""
-    settings = {("run", "condition"): condition, ("run", "seed"): seed, ("run", "steps"): budget, ("run", "env"): env}
+    (default 0); `settings`: more of them, {(section, key): value}."""
+    settings = {("run", "condition"): condition, ("run", "seed"): seed, ("run", "steps"): budget, ("run", "env"): env,
+                **(settings or {})}
     config = load_config(None, {**settings, ("run", "budget_counts"): counts})
     store = RunStore.create(folder / run_name(config), config)
     extractor = condition != "EtE"

@@ -42,7 +42,8 @@ def groups(*folders: Path) -> dict[str, np.ndarray]:
                 for run in runs:
                     finals.setdefault(f"{markdown_escaped(condition)} ({treatment(run.config)})", []).append(run.best)
     if len(envs) != 1:
-        raise SystemExit(f"inputs.py: the folders hold runs of {len(envs)} environments ({', '.join(sorted(envs))}); one is compared")
+        found = ", ".join(sorted(envs))
+        raise SystemExit(f"inputs.py: the folders hold runs of {len(envs)} environments ({found}); one is compared")
     return {name: np.array(values) for name, values in finals.items()}
 
 

@@ -407,7 +407,9 @@ def status(folder: Annotated[Path, typer.Argument(help="experiment folder, or on
 def report(
     folders: Annotated[list[Path], typer.Argument(help="experiment folder (several only with --claims)", show_default=False)],
     out: Annotated[Optional[Path], typer.Option(help="report folder (default: FOLDER/report)")] = None,
-    allow_mixed: Annotated[bool, typer.Option(help="accept runs of one environment with different budgets")] = False,
+    allow_mixed: Annotated[
+        bool, typer.Option(help="accept a condition's runs with different budgets or settings as one sample")
+    ] = False,
     x: Annotated[
         str, typer.Option("--x", help="curves against all environment steps (steps) or the ES samples' only (es-steps)")
     ] = "steps",

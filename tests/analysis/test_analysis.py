@@ -148,6 +148,19 @@ def test_report_refuses_mixed_budgets_unless_allowed_and_empty_folders(tmp_path)
         analyse(tmp_path / "empty")
 
 
+def test_report_refuses_a_conditions_runs_of_other_settings_unless_allowed(tmp_path):
+    """Replicates differ in their seed alone: StS* runs of two input treatments in one folder would
+    be tested as one sample. Other conditions may differ (EtE has its own input treatment)."""
+    fake_run(tmp_path, "StS*", 1, final=1.0, settings={("policy", "input"): "raw"})
+    fake_run(tmp_path, "EtE", 1, final=1.0, settings={("policy", "input"): "running"})
+    assert analyse(tmp_path).envs[0].finals["StS*"].tolist() == [1.0]
+    fake_run(tmp_path, "StS*", 2, final=2.0, settings={("policy", "input"): "running"})
+    with pytest.raises(EvofeatError, match="StS\\* on walker2d: walker2d-StS-star-s1 and walker2d-StS-star-s2 differ "
+                       "in policy.input: 'raw' against 'running'"):
+        analyse(tmp_path)
+    assert analyse(tmp_path, allow_mixed=True).envs[0].finals["StS*"].tolist() == [1.0, 2.0]
+
+
 def test_mse_stages_read_the_first_generation_at_or_past_each_fraction(tmp_path):
     run = read_run(fake_run(tmp_path, "AE", 1, final=1.0, generations=4, mse=1.0).path)
     # generations end at 250, 500, 750, 1000 steps with MSE 1, 2, 3, 4

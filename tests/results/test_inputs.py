@@ -3,11 +3,11 @@ condition under one input treatment, read from its runs' config.toml, and each r
 those groups' final best post-evaluated fitness as metrics.csv has them."""
 
 import csv
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 
 from helpers import load_script
 

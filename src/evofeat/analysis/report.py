@@ -21,7 +21,7 @@ import numpy as np
 from evofeat.analysis.claims import claims_markdown
 from evofeat.analysis.figures import Band, draw_curves, draw_drift, draw_mse
 from evofeat.analysis.statistics import ALPHA, Comparison, bootstrap_mean_band, compare, smallest_p, step_curve
-from evofeat.config import CONDITIONS, Condition
+from evofeat.config import CONDITIONS, Condition, differences, results_neutral
 from evofeat.errors import EvofeatError
 from evofeat.messages import count
 from evofeat.rundir.runs import RunState, read_runs
@@ -133,8 +133,30 @@ class Report:
     failed: list[RunState]
 
 
+# what replicates of one condition may differ in: their seed, and what never changes a run's numbers
+# (their budgets are checked on their own, with a message of their own)
+REPLICATES_MAY_DIFFER = results_neutral("steps", "seed")
+
+
+def _refuse_mixed_settings(folder: str | os.PathLike[str], runs: list[RunState]) -> None:
+    """A condition's runs in one folder are replicates, and its tests count them as such: runs of
+    other settings (another policy.input, say) would be compared as if they were one sample."""
+    first: dict[tuple[str, str], RunState] = {}
+    for run in runs:
+        key = (run.config.run.env, run.config.run.condition)
+        other = first.setdefault(key, run)
+        if diff := differences(other.config.model_dump(exclude=REPLICATES_MAY_DIFFER),
+                               run.config.model_dump(exclude=REPLICATES_MAY_DIFFER)):
+            raise EvofeatError(
+                f"{folder} mixes settings for {key[1]} on {key[0]}: {other.path.name} and {run.path.name} differ in "
+                f"{'; '.join(d.replace(' there, ', ' against ').replace(' now', '') for d in diff)}: "
+                "report them together with --allow-mixed, or report separate folders"
+            )
+
+
 def analyse(folder: str | os.PathLike[str], allow_mixed: bool = False, x: str = "steps") -> Report:
-    """Every figure's data and every test of the experiment in `folder`; `x` is a key of X_AXES."""
+    """Every figure's data and every test of the experiment in `folder`; `x` is a key of X_AXES.
+    `allow_mixed` accepts a condition's runs with different budgets or settings as one sample."""
     if x not in X_AXES:
         raise EvofeatError(f"unknown x axis {x!r}: use one of {', '.join(X_AXES)}")
     runs = read_runs(folder)
@@ -146,6 +168,8 @@ def analyse(folder: str | os.PathLike[str], allow_mixed: bool = False, x: str = 
                 f"{folder} mixes budgets for {env} ({', '.join(f'{b:,}' for b in budgets)} steps): "
                 "report them together with --allow-mixed, or report separate folders"
             )
+    if not allow_mixed:
+        _refuse_mixed_settings(folder, runs)
     finished = [r for r in runs if r.finished]
     if not finished:
         raise EvofeatError(f"{folder} has no finished run yet ({len(runs)} runs; see `evofeat status {folder}`)")

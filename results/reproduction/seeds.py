@@ -34,6 +34,7 @@ from evofeat.rundir.runs import RunState
 EARLY = 600_000  # the Walker2D treatment grid's budget: the main grid's StS and StS* seeds went on from it
 END_SHARE = 0.1  # the last tenth of a run's generations, for its episodes' length
 EXACT_UP_TO = 7  # runs; Spearman's p over all n! pairings up to here (5,040)
+MIN_RANKED = 3  # runs; two give a ρ of ±1 whatever they hold, one none
 
 
 def spearman(x: list[float], y: list[float]) -> tuple[float, float]:
@@ -105,7 +106,6 @@ def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
     runs = [r for by_seed in by_condition.values() for r in by_seed.values()]
     finals = [r.best for r in runs]
     early = went_past_early(by_condition)
-    rho_episodes, p_episodes = spearman([episode_length(r) for r in runs], finals)
     at_three_quarters = [value_at(r, 0.75 * r.config.run.steps, "best_post_fitness") for r in runs]
     rising = sum(f > b for f, b in zip(finals, at_three_quarters))
     # a ratio of fitnesses says how much only where they are positive (BipedalWalker's can be negative)
@@ -114,20 +114,24 @@ def summary(by_condition: dict[str, dict[int, RunState]]) -> list[str]:
         "three quarters)" if min(at_three_quarters) > 0 else ""
     )
     lines = [f"- The best fitness still rose in the last quarter of the budget in {rising} of {len(runs)} runs{ratio}"]
-    standing = ""
-    if early:
-        rho, p = spearman([value_at(r, EARLY, "best_post_fitness") for r in runs], finals)
-        standing = f"best at 600,000 steps against best at the end: {rho:+.2f} (p = {p:.2g}); "
-    lines.append(
-        f"- Spearman's ρ over the {len(runs)} runs, {standing}the centroid's episode length at the end against "
-        f"best at the end: {rho_episodes:+.2f} (p = {p_episodes:.2g})"
-    )
+    if len(runs) >= MIN_RANKED:
+        standing = ""
+        if early:
+            rho, p = spearman([value_at(r, EARLY, "best_post_fitness") for r in runs], finals)
+            standing = f"best at 600,000 steps against best at the end: {rho:+.2f} (p = {p:.2g}); "
+        rho_episodes, p_episodes = spearman([episode_length(r) for r in runs], finals)
+        lines.append(
+            f"- Spearman's ρ over the {len(runs)} runs, {standing}the centroid's episode length at the end against "
+            f"best at the end: {rho_episodes:+.2f} (p = {p_episodes:.2g})"
+        )
     since = "600,000 steps" if early else "the start"
     for c, by_seed in by_condition.items():
         condition, group = Condition.parse(c), list(by_seed.values())
         if not condition.uses_extractor or len(group) < 2:
             continue
         if condition.continual:
+            if len(group) < MIN_RANKED:
+                continue
             rho, p = spearman([final_error(r) for r in group], [r.best for r in group])
             lines.append(
                 f"- {markdown_escaped(c)}'s final extractor error against its best at the end, over its {len(group)} runs: "

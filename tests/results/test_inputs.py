@@ -16,7 +16,8 @@ FOLDERS = [ROOT / "racecar", ROOT / "racecar-running"]
 
 
 def medians_by_group() -> dict[str, str]:
-    """Each (condition, treatment) group's median final best, by the label inputs.py gives it."""
+    """Each (condition, treatment) group's median final best, by the label inputs.py gives it, for
+    the groups of 2 runs or more (a test needs them)."""
     finals: dict[str, list[float]] = {}
     for folder in FOLDERS:
         for config_path in sorted(folder.glob("*/config.toml")):
@@ -26,7 +27,7 @@ def medians_by_group() -> dict[str, str]:
             condition = config["run"]["condition"].replace("*", "\\*")
             last = list(csv.DictReader((config_path.parent / "metrics.csv").open()))[-1]
             finals.setdefault(f"{condition} ({treatment})", []).append(float(last["best_post_fitness"]))
-    return {name: f"{np.median(values):.4g}" for name, values in finals.items()}
+    return {name: f"{np.median(values):.4g}" for name, values in finals.items() if len(values) >= 2}
 
 
 def test_every_pair_of_groups_is_a_row_with_its_runs_medians():

@@ -19,12 +19,14 @@ GRIDS = {  # folder: its conditions, as named in the table and in the run folder
     "halfcheetah": {"EtE": "EtE", "StS*": "StS-star"},
     "racecar": {"EtE": "EtE", "StS*": "StS-star"},
     "bipedal-hardcore": {"EtE": "EtE", "StS*": "StS-star"},
+    "racecar-running": {"StS*": "StS-star"},
 }
 BUDGETS = {  # docs/reproduction.md
     "walker2d-main": 2_000_000, "walker2d-pairs": 600_000, "halfcheetah": 1_000_000, "racecar": 1_000_000,
-    "bipedal-hardcore": 1_000_000,
+    "bipedal-hardcore": 1_000_000, "racecar-running": 1_000_000,
 }
 EARLY = 600_000  # the Walker2D treatment grid's budget, a standing the Walker2D grids past it report
+MIN_RANKED = 3  # runs: fewer get no Spearman's ρ
 
 
 def read(path: Path) -> list[dict]:
@@ -129,12 +131,14 @@ def test_the_summary_tests_each_extractors_error_over_its_own_runs(grid):
     early = went_past_early(grid)
     rising = sum(m[-1]["best_post_fitness"] > at(m, 0.75 * BUDGETS[grid], "best_post_fitness") for m in every)
     assert summary[0].startswith(f"- The best fitness still rose in the last quarter of the budget in {rising} of {len(every)} ")
-    assert summary[1].startswith(f"- Spearman's ρ over the {len(every)} runs, ")
-    assert ("best at 600,000 steps against best at the end" in summary[1]) == early
-    lines = iter(summary[2:])
+    ranked = len(every) >= MIN_RANKED
+    if ranked:
+        assert summary[1].startswith(f"- Spearman's ρ over the {len(every)} runs, ")
+        assert ("best at 600,000 steps against best at the end" in summary[1]) == early
+    lines = iter(summary[1 + ranked:])
     for condition, by_seed in runs.items():
         group = list(by_seed.values())
-        if condition == "EtE" or len(group) < 2:
+        if condition == "EtE" or len(group) < (MIN_RANKED if condition.endswith("*") else 2):
             continue
         finals = [m[-1]["best_post_fitness"] for m in group]
         after = np.array([m[-1]["feature_mse_policy"] for m in group])

@@ -474,11 +474,12 @@ RESUME_NEUTRAL = results_neutral("steps", "trace", "pretrain_checkpoint_s", "che
 AFTER_PRETRAINING = ("continual_epochs", "continual_max_updates", "replace_fraction", "segment_steps", "overlap")
 
 
-def differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+def differences(old: dict[str, Any], new: dict[str, Any], form: str = "{old!r} there, {new!r} now") -> list[str]:
     """['features.pretrain_epochs: 5 there, 500 now', ...]: the keys of two nested settings
-    dictionaries whose values differ, for messages that say what to change."""
+    dictionaries whose values differ, each with its two values in `form`, for messages that say
+    what to change."""
     a, b = _flat(old), _flat(new)
-    return [f"{k}: {a.get(k)!r} there, {b.get(k)!r} now" for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)]
+    return [f"{k}: {form.format(old=a.get(k), new=b.get(k))}" for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)]
 
 
 def changed_settings(made: Config, asked: Config, ignored: dict[str, Any]) -> list[str]:

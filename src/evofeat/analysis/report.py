@@ -141,16 +141,15 @@ REPLICATES_MAY_DIFFER = results_neutral("steps", "seed")
 def _refuse_mixed_settings(folder: str | os.PathLike[str], runs: list[RunState]) -> None:
     """A condition's runs in one folder are replicates, and its tests count them as such: runs of
     other settings (another policy.input, say) would be compared as if they were one sample."""
-    first: dict[tuple[str, str], RunState] = {}
+    first: dict[tuple[str, str], tuple[RunState, dict]] = {}  # each condition's first run, and its settings
     for run in runs:
         key = (run.config.run.env, run.config.run.condition)
-        other = first.setdefault(key, run)
-        if diff := differences(other.config.model_dump(exclude=REPLICATES_MAY_DIFFER),
-                               run.config.model_dump(exclude=REPLICATES_MAY_DIFFER)):
+        settings = run.config.model_dump(exclude=REPLICATES_MAY_DIFFER)
+        other, other_settings = first.setdefault(key, (run, settings))
+        if diff := differences(other_settings, settings, form="{old!r} against {new!r}"):
             raise EvofeatError(
                 f"{folder} mixes settings for {key[1]} on {key[0]}: {other.path.name} and {run.path.name} differ in "
-                f"{'; '.join(d.replace(' there, ', ' against ').replace(' now', '') for d in diff)}: "
-                "report them together with --allow-mixed, or report separate folders"
+                f"{'; '.join(diff)}: report them together with --allow-mixed, or report separate folders"
             )
 
 

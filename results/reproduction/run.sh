@@ -85,6 +85,21 @@ for env in halfcheetah racecar bipedal-hardcore; do
   done
 done
 # 5. the racecar's input check (docs/reproduction.md#racecar): StS* on EtE's input treatment,
-#    running statistics, so that StS* against EtE changes the extractor alone
-authors racecar-running racecar --conditions "StS*" --set run.steps=1000000 --seeds 1,2,3,4,5 \
+#    running statistics, so that StS* against EtE changes the extractor alone. Seeds 1-3 ran here
+#    (session 14); seeds 4-5 run in section 6, beside the racecar's EtE on raw × 5
+authors racecar-running racecar --conditions "StS*" --set run.steps=1000000 --seeds 1,2,3 \
   --set policy.input=running --set policy.input_scale=1
+# 6. issue 44's input ablation: each environment's four cells {EtE, StS*} × {running statistics,
+#    raw × 5} at its grid's seeds and budget. EtE on running statistics and StS* on raw × 5 are the
+#    grids above; the new cells are StS* on running statistics (ENV-running, as the racecar's
+#    check) and EtE on raw × 5, the authors' StS* treatment (ENV-raw5). Both are schema 2 configs
+#    (the extractor's inputs standardised without a bound), as the grids they complete. A seed's
+#    two new cells run side by side; HalfCheetah first (the claims table's one contradiction, and
+#    the cheapest), then the racecar, then Walker2D.
+ablation() {  # env, steps, seed
+  PARALLEL=1 authors "$1-running" "$1" --conditions "StS*" --set run.steps="$2" --seeds "$3" \
+    --set policy.input=running --set policy.input_scale=1 & sts=$!
+  PARALLEL=1 authors "$1-raw5" "$1" --conditions EtE --set run.steps="$2" --seeds "$3" & ete=$!
+  wait "$sts" && wait "$ete"
+}
+for seed in 1 2 3 4 5; do ablation halfcheetah 1000000 "$seed"; done

@@ -103,3 +103,15 @@ ablation() {  # env, steps, seed
   wait "$sts" && wait "$ete"
 }
 for seed in 1 2 3 4 5; do ablation halfcheetah 1000000 "$seed"; done
+# 7. issue 44's first part: the FStS pair of section 3 again, with config schema 3's bound on the
+#    extractors' standardised inputs (features.standardize_clip = 10, the one setting that differs
+#    from walker2d-pairs; the authors' preset is schema 2, unbounded)
+for seed in 1 2 3 4 5; do
+  authors walker2d-pairs-schema3 walker2d --conditions "FStS,FStS*" --set run.steps=600000 --seeds "$seed" \
+    --set features.standardize_clip=10
+done
+# 8. the input ablation's racecar cells (the check's StS* seeds 4-5 beside EtE on raw × 5, then
+#    EtE's seeds 1-3), then Walker2D's, seeds 1-10 × 2·10^6 (the main grid's budget)
+for seed in 4 5; do ablation racecar 1000000 "$seed"; done
+authors racecar-raw5 racecar --conditions EtE --set run.steps=1000000 --seeds 1,2,3
+for seed in 1 2 3 4 5 6 7 8 9 10; do ablation walker2d 2000000 "$seed"; done

@@ -231,6 +231,12 @@ class FeaturesSection(_Section):
     lr: float = Field(1e-3, gt=0)
     pretrain_max_updates: int | None = Field(None, ge=1, description="cap on pre-training's minibatch updates")
     continual_max_updates: int | None = Field(None, ge=1, description="cap on each generation's minibatch updates (*)")
+    standardize_clip: float = Field(
+        10.0,
+        gt=0,
+        description="the extractors' standardised inputs are clipped to ± this many standard deviations of the random "
+        "dataset, so that a sensor constant there cannot standardise to hundreds later (inf: no bound, as in schema 2)",
+    )
     device: str = "cpu"
     training: Literal["numpy", "numpy-aefm", "torch"] = Field(
         "numpy",
@@ -360,7 +366,7 @@ def setting_key(key: str, context: str = "") -> tuple[str, str]:
         raise EvofeatError(f"unknown section {section!r}{where}{hint}: use one of {', '.join(Config.model_fields)}")
     if name not in _section_keys(section):
         if f"{section}.{name}" in REPLACED:
-            raise EvofeatError(f"{key.strip()} is a setting of schema 1; schema {SCHEMA} has {REPLACED[section + '.' + name]}")
+            raise EvofeatError(f"{key.strip()} is a setting of schema 1; schema 2 replaced it with {REPLACED[section + '.' + name]}")
         hint = did_you_mean(name, _section_keys(section))
         raise EvofeatError(f"unknown setting {key.strip()!r}{hint}: [{section}] has {', '.join(_section_keys(section))}")
     return section, name

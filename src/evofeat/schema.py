@@ -11,11 +11,12 @@ needs none.
 from __future__ import annotations
 
 import copy
+import math
 from typing import Any
 
 from evofeat.errors import EvofeatError
 
-SCHEMA = 2
+SCHEMA = 3
 
 # schema 1 keys that schema 2 replaced, for the messages that refuse them
 REPLACED = {
@@ -58,7 +59,16 @@ def _one_to_two(data: dict[str, Any]) -> None:
     features.setdefault("training", "torch")
 
 
-_STEPS = {1: _one_to_two}
+def _two_to_three(data: dict[str, Any]) -> None:
+    """Schema 3 clips the extractors' standardised inputs to ±10 standard deviations
+    (features.standardize_clip); schema 2 left them unbounded, so that a sensor constant in the
+    random dataset, its deviation floored at STD_FLOOR, could later standardise to hundreds."""
+    features = data.setdefault("features", {})
+    if isinstance(features, dict):
+        features.setdefault("standardize_clip", math.inf)
+
+
+_STEPS = {1: _one_to_two, 2: _two_to_three}
 
 
 def migrate(data: dict[str, Any], unversioned: int = SCHEMA) -> dict[str, Any]:

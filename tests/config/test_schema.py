@@ -3,6 +3,7 @@ written before a setting existed computes what it computed then, and both twins 
 see their features the same way."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from evofeat.errors import EvofeatError
 from evofeat.nets import MLPPolicy
 from evofeat.rundir.store import RunStore, load_npz
 from evofeat.schema import SCHEMA
-from evofeat.training.checkpoints import run_settings
+from evofeat.training.checkpoints import recorded_settings, run_settings
 from evofeat.training.trainer import Trainer
 from helpers import FEATURES, train
 from helpers import metrics_without_time as compared
@@ -54,14 +55,14 @@ def test_written_config_carries_the_schema_and_reads_back_equal(tmp_path):
 
 
 def test_schemas_evofeat_cannot_read_are_refused(tmp_path):
-    with pytest.raises(EvofeatError, match=r"schema = 3: this evofeat reads schemas 1 to 2; a later evofeat wrote it"):
-        load_config(write(tmp_path, {"schema": 3}))
+    with pytest.raises(EvofeatError, match=r"schema = 4: this evofeat reads schemas 1 to 3; a later evofeat wrote it"):
+        load_config(write(tmp_path, {"schema": 4}))
     with pytest.raises(EvofeatError, match="schema = 'two'"):
         load_config(write(tmp_path, {"schema": "two"}))
 
 
 def test_settings_of_another_schema_are_refused_with_their_replacement(tmp_path):
-    with pytest.raises(EvofeatError, match=r"policy.normalize is a setting of schema 1; schema 2 has policy.input"):
+    with pytest.raises(EvofeatError, match=r"policy.normalize is a setting of schema 1; schema 2 replaced it with policy.input"):
         load_config(None, sets=["policy.normalize=false"])
     with pytest.raises(EvofeatError, match=r"policy.input is a setting of schema 2.*add `schema = 2`"):
         load_config(write(tmp_path, {"policy": {"input": "raw"}}))
@@ -135,3 +136,20 @@ def test_budget_counting_the_es_samples_alone(tmp_path, tiny_config):
     assert int(rows[-1]["steps_es"]) >= 400 > int(rows[-2]["steps_es"])
     assert int(rows[-1]["steps_post"]) > 0
     assert run_settings(load_config(None, {("run", "budget_counts"): "es"}))["run"]["budget_counts"] == "es"
+
+
+def test_schema_2_leaves_the_extractors_inputs_unbounded_and_schema_3_clips_them_at_10(tmp_path):
+    """A schema 2 config.toml (every committed grid's) computes as it did: no bound, written back
+    as `inf`, which TOML and the checkpoint's JSON both read back."""
+    old = load_config(write(tmp_path, {"schema": 2, "run": {"condition": "StS*"}}))
+    assert old.features.standardize_clip == math.inf
+    assert load_config(write(tmp_path, {"schema": 3, "run": {"condition": "StS*"}}, "new.toml")).features.standardize_clip == 10.0
+    assert load_config({"run": {"condition": "StS*"}}).features.standardize_clip == 10.0  # settings given in code
+    store = RunStore.create(tmp_path / "run", old.resolved())
+    assert "standardize_clip = inf" in store.config_path.read_text()
+    assert store.load_config() == old.resolved()
+    recorded = json.loads(str(recorded_settings(old.resolved())["settings"]))
+    assert recorded["features"]["standardize_clip"] == math.inf
+    # schema 2 with the bound asked for (the FStS pair re-run under schema 3's standardisation)
+    bounded = load_config(write(tmp_path, {"schema": 2, "features": {"standardize_clip": 10.0}}, "bounded.toml"))
+    assert bounded.features.standardize_clip == 10.0

@@ -1,12 +1,15 @@
 """Feature extractors: numpy export against torch, learning on a known system, the buffer, and the
 AE-FM recurrent state."""
 
+import math
+
 import numpy as np
 import pytest
 import torch
 
 from evofeat.config import FeaturesSection
 from evofeat.features import EXTRACTORS, EpisodeBuffer, ExtractorSettings
+from evofeat.features.extractors import STD_FLOOR
 from evofeat.nets.feature_kernels import make_kernel
 
 OBS, ACT = 6, 2
@@ -43,9 +46,10 @@ def extractor(kind, seed=0, **settings):
     return ex
 
 
+@pytest.mark.parametrize("clip", [math.inf, 1.5])  # 1.5 σ: a third of the rows clipped somewhere
 @pytest.mark.parametrize("kind", ["AE", "AE-FM", "StS", "FStS"])
-def test_numpy_export_matches_torch_features(kind):
-    ex = extractor(kind)
+def test_numpy_export_matches_torch_features(kind, clip):
+    ex = extractor(kind, standardize_clip=clip)
     with torch.no_grad():
         for p in ex.model.parameters():
             p.add_(torch.randn_like(p) * 0.3)
@@ -55,7 +59,7 @@ def test_numpy_export_matches_torch_features(kind):
     rng = np.random.default_rng(1)
     obs = rng.normal(0.3, 2.0, (4, 12, OBS))  # 4 episodes of 12 steps
     actions = rng.uniform(-1, 1, (4, 12, ACT))
-    std = torch.from_numpy(((obs - ex.obs_mean) / ex.obs_std).astype(np.float32))
+    std = torch.from_numpy(np.clip((obs - ex.obs_mean) / ex.obs_std, -clip, clip).astype(np.float32))
     rows = np.arange(4)
     kernel.start(obs[:, 0])
     numpy_features = []
@@ -75,8 +79,40 @@ def test_numpy_export_matches_torch_features(kind):
         else:
             padded = torch.cat([std[:, :1].expand(-1, 4, -1), std], dim=1)
             expected = np.stack([ex.model.code(padded[:, t : t + 5]).numpy() for t in range(12)], axis=1)
+    assert ("obs_clip" in weights.arrays) == math.isfinite(clip)  # schema 2's exports as they were
     assert numpy_features.shape == (4, 12, ex.feature_dim)
     np.testing.assert_allclose(numpy_features, expected, atol=1e-5)
+
+
+def jumping_sensor_buffers(seed=0):
+    """Sensor 0 is constant in the random data (std floored at STD_FLOOR) and reads π in the
+    policy's, as pybullet's roll once a walker's torso pitches past 90°."""
+    random_data = oscillator_episodes(20, 30, seed)
+    for obs, _ in random_data:
+        obs[:, 0] = 0.0
+    policy_data = oscillator_episodes(4, 30, seed + 1)
+    for obs, _ in policy_data:
+        obs[10:, 0] = np.pi
+    return filled_buffer(random_data), filled_buffer(policy_data)
+
+
+@pytest.mark.parametrize("kind", ["AE", "AE-FM", "StS", "FStS"])
+def test_a_sensor_constant_in_random_data_cannot_blow_up_the_loss(kind):
+    """Schema 3's bound: the jump standardises to 314 unbounded, and to 5 clipped, so the error
+    on the policy's data and the loss of training on it stay within a few units."""
+    random_buffer, policy_buffer = jumping_sensor_buffers()
+    errors, losses = {}, {}
+    for clip in (math.inf, 5.0):
+        ex = EXTRACTORS[kind](OBS, ACT, ExtractorSettings.of(FeaturesSection(hidden=16, standardize_clip=clip)), seed=0)
+        ex.set_standardization(random_buffer.all_observations())
+        assert ex.obs_std[0] == pytest.approx(STD_FLOOR)
+        ex.fit(random_buffer, epochs=2, max_updates=None, rng=np.random.default_rng(0))
+        errors[clip] = ex.mse(policy_buffer)
+        seen = []
+        ex.fit(policy_buffer, 1, None, np.random.default_rng(1), on_epoch=lambda epoch, updates, loss: seen.append(loss))
+        losses[clip] = seen[0]
+    assert errors[math.inf] > 1000 and losses[math.inf] > 1000  # about 314² / 6 sensors in two rows of three
+    assert errors[5.0] < 10 and losses[5.0] < 10  # at most (5 + |prediction|)² over 6 sensors
 
 
 def test_kernel_rows_do_not_depend_on_the_batch():

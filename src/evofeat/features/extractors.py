@@ -20,7 +20,7 @@ from evofeat.features.buffer import EpisodeBuffer
 from evofeat.features.forward_model_update import ForwardModelUpdate
 from evofeat.features.models import AutoEncoder, AutoEncoderForwardModel, SequenceToSequence
 from evofeat.features.sequence_update import SequenceUpdate
-from evofeat.nets.feature_kernels import ExtractorWeights
+from evofeat.nets.feature_kernels import ExtractorWeights, clip_standardized
 
 EpochCallback = Callable[[int, int, float], None]
 NUMPY_TRAINING = {"torch": (), "numpy": ("StS", "FStS"), "numpy-aefm": ("StS", "FStS", "AE-FM")}
@@ -40,6 +40,7 @@ class ExtractorSettings:
     batch_size: int
     lr: float
     sequence_steps: int
+    standardize_clip: float
     device: str
     training: str
 
@@ -98,13 +99,14 @@ class Extractor:
         return self.settings.hidden
 
     def set_standardization(self, observations: np.ndarray) -> None:
-        """Statistics of the initial random dataset; fixed for the rest of the run (DESIGN §4)."""
+        """Statistics of the initial random dataset; fixed for the rest of the run (DESIGN §4), the
+        standardised values clipped to ±features.standardize_clip."""
         self.obs_mean = observations.mean(axis=0).astype(np.float64)
         self.obs_std = np.maximum(observations.std(axis=0), STD_FLOOR).astype(np.float64)
         self._exported = None
 
     def _standardize(self, obs: np.ndarray) -> np.ndarray:
-        return ((obs - self.obs_mean) / self.obs_std).astype(np.float32)
+        return clip_standardized((obs - self.obs_mean) / self.obs_std, self.settings.standardize_clip).astype(np.float32)
 
     def _tensors(self, buffer: EpisodeBuffer) -> list[torch.Tensor]:
         return [torch.from_numpy(np.ascontiguousarray(a)).to(self.device) for a in self._samples(buffer)]
@@ -194,6 +196,8 @@ class Extractor:
         if self._exported is None:
             arrays = {k: np.array(v) for k, v in self._export_arrays().items()}
             arrays.update(obs_mean=self.obs_mean.copy(), obs_std=self.obs_std.copy())
+            if math.isfinite(self.settings.standardize_clip):  # schema 2's exports stay as they were
+                arrays["obs_clip"] = np.array(self.settings.standardize_clip)
             self._exported = ExtractorWeights(self.kind, arrays, self.version)
         return self._exported
 

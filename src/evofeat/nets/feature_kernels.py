@@ -12,6 +12,7 @@ actions of that step are known.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,6 +24,14 @@ Rows = np.ndarray | slice
 def rowwise_matmul(x: np.ndarray, w: np.ndarray) -> np.ndarray:
     """x (K, n) @ w (n, m), each row by its own product so a row's result does not depend on K."""
     return np.matmul(x[:, None, :], w)[:, 0, :]
+
+
+def clip_standardized(values: np.ndarray, bound: float) -> np.ndarray:
+    """`values` clipped to ±bound in place (config schema 3); an infinite bound, schema 2's,
+    leaves them untouched, bit for bit and at no cost."""
+    if math.isfinite(bound):
+        np.clip(values, -bound, bound, out=values)
+    return values
 
 
 def lstm_cell(gates: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -93,12 +102,15 @@ class IdentityKernel(Kernel):
 
 
 class _Standardized:
+    """The extractor's standardisation: an export without `obs_clip` (schema 2's) has no bound."""
+
     def __init__(self, arrays: dict[str, np.ndarray]) -> None:
         self.obs_mean = arrays["obs_mean"]
         self.obs_inv_std = 1.0 / arrays["obs_std"]
+        self.obs_clip = float(arrays["obs_clip"]) if "obs_clip" in arrays else math.inf
 
     def standardize(self, obs: np.ndarray) -> np.ndarray:
-        return (obs - self.obs_mean) * self.obs_inv_std
+        return clip_standardized((obs - self.obs_mean) * self.obs_inv_std, self.obs_clip)
 
 
 class AEKernel(_Standardized, Kernel):

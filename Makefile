@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 RUN_OUT ?= runs/quickstart-$(shell date +%Y%m%d-%H%M%S)
 
-.PHONY: install run test test-fast docs bench clean
+.PHONY: install run test test-fast docs docs-serve bench clean
 
 install: $(STAMP)
 
@@ -16,8 +16,17 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
 	touch $(STAMP)
 
+# The quick start's run: EtE on HalfCheetah, seed 1, 10^6 steps (presets/quick/start.toml), then its
+# best agent's animation and what its number means
+QUICK_RUN := $(RUN_OUT)/halfcheetah-EtE-s1
+
 run: install
-	$(BIN)/evofeat train presets/quick/walker2d.toml --out $(RUN_OUT)
+	$(BIN)/evofeat train presets/quick/start.toml --out $(RUN_OUT)
+	$(BIN)/evofeat replay $(QUICK_RUN) --out $(QUICK_RUN)/replay.gif
+	@echo "what it means: HalfCheetah's return is its forward progress, about 60 per metre run (0 for a"
+	@echo "  cheetah that stands); this seed's cheetah learns to run, to about 1,100 (the grid's 5 seeds of"
+	@echo "  these settings reach 193-1,229 in this budget: docs/reproduction.md#halfcheetah)."
+	@echo "  Watch it: $(QUICK_RUN)/replay.gif"
 
 # two pytest-xdist workers (the machines we test on have 2 cores); the Ray tests share one of them
 PYTEST := $(BIN)/python -m pytest -q -n 2 --dist loadgroup
@@ -32,6 +41,11 @@ test-fast: install
 # the docs site into site/ (not committed); --strict fails on a broken link or anchor
 docs: install
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
+# the docs site at http://127.0.0.1:8000, rebuilt on every edit (search works there, not over file://);
+# on localhost only
+docs-serve: install
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs serve --dev-addr 127.0.0.1:8000
 
 bench: install
 	$(BIN)/python benchmarks/throughput.py

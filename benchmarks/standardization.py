@@ -7,7 +7,7 @@ this counts, per environment, the sensors at the floor (those that can later sta
 hundreds) and the share of the random data's standardised values beyond 3, 5 and 10, the values a
 clip at that bound would change in the data the extractor is pre-trained on.
 
-    python benchmarks/standardization.py [--episodes 200] [--envs walker2d,halfcheetah,...]
+    python benchmarks/standardization.py [--episodes 200] [--envs walker2d,halfcheetah,racecar]
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def random_observations(env_name: str, episodes: int, seed: int) -> np.ndarray:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=200)
-    parser.add_argument("--envs", default="walker2d,halfcheetah,racecar,bipedal-hardcore")
+    parser.add_argument("--envs", default="walker2d,halfcheetah,racecar")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
     header = "| env | observations | sensors | at the floor | max \\|z\\| | " + " | ".join(f"beyond ±{b:g}" for b in BOUNDS) + " |"

@@ -21,6 +21,7 @@ plugins:
             docstring_style: google
             show_source: false
             show_root_heading: true
+            show_root_full_path: false  # `train`, as the page's intro says where to import it from
             heading_level: 3
             members_order: source
             filters: ["!^_"]

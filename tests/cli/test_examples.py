@@ -159,5 +159,6 @@ def test_the_readme_python_blocks_run_as_one_notebook(tmp_path):
     script = re.sub(r"(\bsteps\s*=\s*|\"run\.steps\":\s*)([\d_]+)", lambda m: m.group(1) + str(tiny_steps(int(m.group(2)))), script)
     (tmp_path / "notebook.py").write_text(script)
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
-    done = subprocess.run([sys.executable, "notebook.py"], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600)
-    assert done.returncode == 0, done.stderr[-3000:]
+    for _ in range(2):  # as a user runs it again: the example must not refuse its own run
+        done = subprocess.run([sys.executable, "notebook.py"], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600)
+        assert done.returncode == 0, done.stderr[-3000:]

@@ -5,6 +5,8 @@ docs_dir: docs
 site_dir: site
 exclude_docs: |
   settings_table.py
+extra_css:
+  - stylesheets/extra.css  # code blocks wrap rather than clip
 theme:
   name: material
   features:

@@ -51,3 +51,11 @@ def test_the_usage_pages_refused_environment_is_refused_and_cartpole_is_not():
     with pytest.raises(EvofeatError, match="needs a Box observation space"):
         env_dimensions(refused)
     assert env_dimensions("CartPole-v1") == (4, 2)
+
+
+def test_long_commands_wrap_on_the_site_rather_than_clip():
+    """Code blocks of the home, usage and reproduction pages hold lines of 100-200 characters; at
+    1280 px a block shows about 83, so the site's stylesheet wraps them."""
+    assert "- stylesheets/extra.css" in (ROOT / "mkdocs.yml").read_text()
+    css = (ROOT / "docs" / "stylesheets" / "extra.css").read_text()
+    assert re.search(r"\.md-typeset pre > code \{[^}]*white-space: pre-wrap", css)

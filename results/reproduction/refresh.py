@@ -7,7 +7,7 @@
 - every block `<!-- treatments: FOLDER -->` ... `<!-- /treatments -->` becomes treatments.py's
   tables of FOLDER, every `<!-- seeds: FOLDER -->` block seeds.py's and every
   `<!-- walltimes: FOLDER -->` block walltimes.py's, and every `<!-- inputs: FOLDER FOLDER ... -->`
-  block inputs.py's of its folders;
+  block `evofeat report FOLDER FOLDER ... --inputs`;
 - every committed report under results/reproduction/ (a `report/` folder beside the runs) is
   written again, in the figure formats it holds.
 
@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 
 from evofeat.analysis.report import PAGE_FORMATS, write_report
-from evofeat.api import claims_table
+from evofeat.api import claims_table, inputs_table
 from evofeat.errors import EvofeatError
 
 HERE = Path(__file__).resolve().parent
@@ -46,7 +46,7 @@ def block_text(kind: str, folders: str) -> str:
     if kind == "claims":
         return claims_table(*(REPO / folder for folder in folders.split()))
     if kind == "inputs":
-        return _script(kind).tables(*(REPO / folder for folder in folders.split()))
+        return inputs_table(*(REPO / folder for folder in folders.split()))
     if kind in ("treatments", "seeds"):
         return _script(kind).tables(REPO / folders)
     return _script("walltimes").table(REPO / folders)

@@ -1,6 +1,6 @@
 """evofeat: evolution strategies for robot control with self-supervised feature extractors.
 
-From Python: `evofeat.train`, `resume`, `load_run`, `experiment`, `report` and `claims_table` (evofeat.api), the
+From Python: `evofeat.train`, `resume`, `load_run`, `experiment`, `report`, `claims_table` and `inputs_table` (evofeat.api), the
 `Run` they return and its `Agent`. They are imported on first use, so a process that needs only
 the environments or the rollout workers never loads torch.
 """
@@ -12,8 +12,8 @@ from typing import Any
 import evofeat.envs  # noqa: F401  (registers the evofeat/ gymnasium environments)
 from evofeat._version import __version__
 
-__all__ = ["Agent", "Run", "claims_table", "experiment", "load_run", "report", "resume", "train", "__version__"]
-API = {"Run", "claims_table", "experiment", "load_run", "report", "resume", "train"}
+__all__ = ["Agent", "Run", "claims_table", "experiment", "inputs_table", "load_run", "report", "resume", "train", "__version__"]
+API = {"Run", "claims_table", "experiment", "inputs_table", "load_run", "report", "resume", "train"}
 
 
 def __dir__() -> list[str]:

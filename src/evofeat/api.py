@@ -434,6 +434,18 @@ def claims_table(*paths: str | os.PathLike[str], allow_mixed: bool = False) -> s
     return "\n".join(claims_summary(merged(found)))
 
 
+def inputs_table(*paths: str | os.PathLike[str], allow_mixed: bool = False) -> str:
+    """The input ablation of the finished runs in `paths` (experiment folders, a folder named twice
+    counted once): per environment, the median final fitness of each condition × policy input
+    treatment, a Mann–Whitney test for each pair of cells that differ in the extractor alone or
+    in the treatment alone, and which factor carries the difference (docs/reproduction.md#the-input-ablation)."""
+    from evofeat.analysis.factors import factor_tables
+
+    if not paths:
+        raise EvofeatError("inputs_table needs at least one experiment folder")
+    return "\n".join(factor_tables(*paths, allow_mixed=allow_mixed))
+
+
 def report(
     path: str | os.PathLike[str],
     out: str | os.PathLike[str] | None = None,

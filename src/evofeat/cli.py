@@ -420,10 +420,18 @@ def report(
     claims: Annotated[
         bool, typer.Option("--claims", help="print only the paper's claims table (markdown) of the folders and write nothing")
     ] = False,
+    inputs: Annotated[
+        bool,
+        typer.Option(
+            "--inputs", help="print only the input ablation (markdown): condition × input treatment, one factor per test"
+        ),
+    ] = False,
 ) -> None:
     """Figures (curves, mse), Mann–Whitney U tests and report.md / report.html of an experiment.
     With --claims, the claims table of one or more experiments (a main grid, extractor pairs,
     other environments): each folder is analysed on its own and a claim gathers their rows.
+    With --inputs, the input ablation of the folders' runs: per environment, medians by condition
+    × policy input treatment, and a test for each pair of cells that differ in one factor.
 
     Example:
 
@@ -431,15 +439,20 @@ def report(
     evofeat report exps/quick --format png,pdf
     evofeat report exps/quick --claims
     evofeat report exps/paper exps/quick --claims
+    evofeat report exps/quick exps/quick --inputs
     """
     from evofeat import api
 
-    if claims:
-        typer.echo(api.claims_table(*folders, allow_mixed=allow_mixed))
+    if claims and inputs:
+        raise EvofeatError("--claims and --inputs print different tables: ask for one")
+    if claims or inputs:
+        table = api.claims_table if claims else api.inputs_table
+        typer.echo(table(*folders, allow_mixed=allow_mixed))
         return
     if len(folders) > 1:
         raise EvofeatError(
-            f"report writes one folder's report, got {len(folders)} folders: give one, or add --claims for their claims table"
+            f"report writes one folder's report, got {len(folders)} folders: give one, or add --claims or --inputs "
+            "for their tables"
         )
     for path in api.report(folders[0], out, formats=formats, allow_mixed=allow_mixed, x=x, mse_scale=mse_scale):
         console.print(f"wrote {path}", highlight=False)

@@ -1,6 +1,6 @@
-"""docs/reproduction.md's racecar input check is what the committed runs hold: each group is a
-condition under one input treatment, read from its runs' config.toml, and each row's medians are
-those groups' final best post-evaluated fitness as metrics.csv has them."""
+"""The input ablation's tables (`evofeat report FOLDER... --inputs`, docs/reproduction.md) are what
+the committed runs hold: each cell is a condition under one input treatment, read from its runs'
+config.toml, and its median is those runs' final best post-evaluated fitness as metrics.csv has it."""
 
 import csv
 from pathlib import Path
@@ -9,43 +9,42 @@ import numpy as np
 import pytest
 import tomllib
 
-from helpers import load_script
+from evofeat.api import inputs_table
 
 ROOT = Path(__file__).resolve().parents[2] / "results" / "reproduction"
-FOLDERS = [ROOT / "racecar", ROOT / "racecar-running"]
+ABLATIONS = {  # each environment's folders: the grid, then its new cells
+    "racecar": ["racecar", "racecar-running", "racecar-raw5"],
+    "halfcheetah": ["halfcheetah", "halfcheetah-running", "halfcheetah-raw5"],
+}
 
 
-def medians_by_group() -> dict[str, str]:
-    """Each (condition, treatment) group's median final best, by the label inputs.py gives it, for
-    the groups of 2 runs or more (a test needs them)."""
-    finals: dict[str, list[float]] = {}
-    for folder in FOLDERS:
+def medians_by_cell(folders: list[Path]) -> dict[tuple[str, str], str]:
+    """Each (condition, treatment)'s median final best and its runs, as the table writes them."""
+    finals: dict[tuple[str, str], list[float]] = {}
+    for folder in folders:
         for config_path in sorted(folder.glob("*/config.toml")):
             config = tomllib.loads(config_path.read_text())
             policy, scale = config["policy"], config["policy"]["input_scale"]
             treatment = {"raw": "raw", "running": "running statistics"}[policy["input"]] + (f" × {scale:g}" if scale != 1 else "")
             condition = config["run"]["condition"].replace("*", "\\*")
-            last = list(csv.DictReader((config_path.parent / "metrics.csv").open()))[-1]
-            finals.setdefault(f"{condition} ({treatment})", []).append(float(last["best_post_fitness"]))
-    return {name: f"{np.median(values):.4g}" for name, values in finals.items() if len(values) >= 2}
+            rows = list(csv.DictReader((config_path.parent / "metrics.csv").open()))
+            finals.setdefault((condition, treatment), []).append(float(rows[-1]["best_post_fitness"]))
+    return {key: f"{np.median(values):.4g} ({len(values)})" for key, values in finals.items()}
 
 
-def test_every_pair_of_groups_is_a_row_with_its_runs_medians():
-    present = [f for f in FOLDERS if any(f.glob("*/config.toml"))]
-    if not present:
-        pytest.skip("no racecar run is committed")
-    medians = medians_by_group()
-    lines = load_script(ROOT / "inputs.py").tables(*present).splitlines()
-    assert len(lines) == 2 + len(medians) * (len(medians) - 1) // 2
-    seen = set()
-    for line in lines[2:]:
-        cells = [cell.strip() for cell in line.strip("| ").split("|")]
-        later, earlier = cells[0].split(" vs ")
-        assert cells[1] == f"{medians[later]} vs {medians[earlier]}"
-        seen |= {later, earlier}
-    assert seen == medians.keys()
+@pytest.mark.parametrize("env", ABLATIONS)
+def test_each_cell_is_its_runs_median(env):
+    folders = [ROOT / name for name in ABLATIONS[env] if any((ROOT / name).glob("*/config.toml"))]
+    lines = inputs_table(*folders).splitlines()
+    header = [cell.strip() for cell in lines[2].strip("| ").split("|")]
+    assert lines[0].startswith(f"**{env}**") and header[0] == "condition"
+    expected = medians_by_cell(folders)
+    seen = {}
+    for line in lines[4 : lines.index("", 4)]:
+        condition, *cells = [cell.strip() for cell in line.strip("| ").split("|")]
+        seen |= {(condition, treatment): cell for treatment, cell in zip(header[1:], cells) if cell != "–"}
+    assert seen == expected
 
 
 def test_a_folder_named_twice_counts_its_runs_once():
-    script = load_script(ROOT / "inputs.py")
-    assert script.tables(ROOT / "racecar", ROOT / "racecar") == script.tables(ROOT / "racecar")
+    assert inputs_table(ROOT / "racecar", ROOT / "racecar") == inputs_table(ROOT / "racecar")

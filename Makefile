@@ -3,7 +3,10 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
-RUN_OUT ?= runs/quickstart-$(shell date +%Y%m%d-%H%M%S)
+# simply expanded, once: a recursive variable would call `date` again for each command
+ifndef RUN_OUT
+RUN_OUT := runs/quickstart-$(shell date +%Y%m%d-%H%M%S)
+endif
 
 .PHONY: install run test test-fast docs docs-serve bench clean
 

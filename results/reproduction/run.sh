@@ -86,16 +86,24 @@ for env in halfcheetah racecar bipedal-hardcore; do
 done
 # 5. the racecar's input check (docs/reproduction.md#racecar): StS* on EtE's input treatment,
 #    running statistics, so that StS* against EtE changes the extractor alone. Seeds 1-3 ran here
-#    (session 14); seeds 4-5 run in section 6, beside the racecar's EtE on raw × 5
+#    (session 14); seeds 4-5 run in section 7, beside the racecar's EtE on raw × 5
 authors racecar-running racecar --conditions "StS*" --set run.steps=1000000 --seeds 1,2,3 \
   --set policy.input=running --set policy.input_scale=1
-# 6. issue 44's input ablation: each environment's four cells {EtE, StS*} × {running statistics,
+# 6. issue 44's first part: the FStS pair of section 3 again, with config schema 3's bound on the
+#    extractors' standardised inputs (features.standardize_clip = 10, the one setting that differs
+#    from walker2d-pairs; the authors' preset is schema 2, unbounded)
+for seed in 1 2 3 4 5; do
+  authors walker2d-pairs-schema3 walker2d --conditions "FStS,FStS*" --set run.steps=600000 --seeds "$seed" \
+    --set features.standardize_clip=10
+done
+# 7. issue 44's input ablation: each environment's four cells {EtE, StS*} × {running statistics,
 #    raw × 5} at its grid's seeds and budget. EtE on running statistics and StS* on raw × 5 are the
 #    grids above; the new cells are StS* on running statistics (ENV-running, as the racecar's
 #    check) and EtE on raw × 5, the authors' StS* treatment (ENV-raw5). Both are schema 2 configs
 #    (the extractor's inputs standardised without a bound), as the grids they complete. A seed's
 #    two new cells run side by side; HalfCheetah first (the claims table's one contradiction, and
-#    the cheapest), then the racecar, then Walker2D.
+#    the cheapest; its seed 1 started first, and section 6 interrupted it), then the racecar, then
+#    Walker2D.
 ablation() {  # env, steps, seed
   PARALLEL=1 authors "$1-running" "$1" --conditions "StS*" --set run.steps="$2" --seeds "$3" \
     --set policy.input=running --set policy.input_scale=1 & sts=$!
@@ -103,14 +111,7 @@ ablation() {  # env, steps, seed
   wait "$sts" && wait "$ete"
 }
 for seed in 1 2 3 4 5; do ablation halfcheetah 1000000 "$seed"; done
-# 7. issue 44's first part: the FStS pair of section 3 again, with config schema 3's bound on the
-#    extractors' standardised inputs (features.standardize_clip = 10, the one setting that differs
-#    from walker2d-pairs; the authors' preset is schema 2, unbounded)
-for seed in 1 2 3 4 5; do
-  authors walker2d-pairs-schema3 walker2d --conditions "FStS,FStS*" --set run.steps=600000 --seeds "$seed" \
-    --set features.standardize_clip=10
-done
-# 8. the input ablation's racecar cells (the check's StS* seeds 4-5 beside EtE on raw × 5, then
+#    The racecar's cells (the check's StS* seeds 4-5 beside EtE on raw × 5, then
 #    EtE's seeds 1-3), then Walker2D's, seeds 1-10 × 2·10^6 (the main grid's budget)
 for seed in 4 5; do ablation racecar 1000000 "$seed"; done
 authors racecar-raw5 racecar --conditions EtE --set run.steps=1000000 --seeds 1,2,3

@@ -239,7 +239,7 @@ class FeaturesSection(_Section):
     )
     device: str = "cpu"
     training: Literal["numpy", "numpy-aefm", "torch"] = Field(
-        "numpy",
+        "numpy-aefm",
         description="on the CPU, minibatch updates written out in numpy (faster; equal to torch within float32 "
         "rounding) for StS and FStS (numpy), for StS, FStS and AE-FM (numpy-aefm), or torch autograd and Adam for all "
         "(torch, the reference); AE and CUDA always use torch",

@@ -62,10 +62,13 @@ def _one_to_two(data: dict[str, Any]) -> None:
 def _two_to_three(data: dict[str, Any]) -> None:
     """Schema 3 clips the extractors' standardised inputs to ±10 standard deviations
     (features.standardize_clip); schema 2 left them unbounded, so that a sensor constant in the
-    random dataset, its deviation floored at STD_FLOOR, could later standardise to hundreds."""
+    random dataset, its deviation floored at STD_FLOOR, could later standardise to hundreds.
+    Schema 3 also trains AE-FM with the numpy update (features.training = "numpy-aefm", about
+    twice as fast as torch); schema 2's default, "numpy", trained it with torch."""
     features = data.setdefault("features", {})
     if isinstance(features, dict):
         features.setdefault("standardize_clip", math.inf)
+        features.setdefault("training", "numpy")
 
 
 _STEPS = {1: _one_to_two, 2: _two_to_three}

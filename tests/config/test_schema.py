@@ -51,7 +51,7 @@ def test_written_config_carries_the_schema_and_reads_back_equal(tmp_path):
     assert store.config_path.read_text().startswith(f"schema = {SCHEMA}\n")
     assert store.load_config() == config
     # settings given in code are the current schema: no migration of their defaults
-    assert load_config({"run": {"condition": "StS*"}}).features.training == "numpy"
+    assert load_config({"run": {"condition": "StS*"}}).features.training == "numpy-aefm"
 
 
 def test_schemas_evofeat_cannot_read_are_refused(tmp_path):
@@ -153,3 +153,10 @@ def test_schema_2_leaves_the_extractors_inputs_unbounded_and_schema_3_clips_them
     # schema 2 with the bound asked for (the FStS pair re-run under schema 3's standardisation)
     bounded = load_config(write(tmp_path, {"schema": 2, "features": {"standardize_clip": 10.0}}, "bounded.toml"))
     assert bounded.features.standardize_clip == 10.0
+
+
+def test_schema_3_trains_ae_fm_in_numpy_and_schema_2_in_torch(tmp_path):
+    assert load_config(write(tmp_path, {"schema": 2, "run": {"condition": "AE-FM*"}})).features.training == "numpy"
+    assert load_config(write(tmp_path, {"schema": 3, "run": {"condition": "AE-FM*"}}, "new.toml")).features.training == "numpy-aefm"
+    kept = load_config(write(tmp_path, {"schema": 2, "features": {"training": "torch"}}, "torch.toml"))
+    assert kept.features.training == "torch"

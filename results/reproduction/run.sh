@@ -48,11 +48,12 @@ main() { from_treatment "$1" && authors walker2d-main walker2d --conditions "StS
 #    A seed whose raw × 5 treatment runs (this config at 600,000 steps) still have their checkpoints
 #    here starts from copies of them: the experiment raises their budget and they go on, with the
 #    numbers of 2,000,000-step runs (docs/design.md#experiments), 600,000 steps each sooner.
-from_treatment() {
-  local name
-  for name in "walker2d-StS-s$1" "walker2d-StS-star-s$1"; do
-    if [ -d "$out/treatments/raw5/$name/checkpoint" ] && [ ! -e "$out/walker2d-main/$name" ]; then
-      mkdir -p "$out/walker2d-main" && cp -r "$out/treatments/raw5/$name" "$out/walker2d-main/$name"
+from_treatment() { go_on_from treatments/raw5 walker2d-main "walker2d-StS-s$1" "walker2d-StS-star-s$1"; }
+go_on_from() {  # folder, folder, runs: copy each run that still has its checkpoint, if the second has none
+  local from=$1 to=$2 name; shift 2
+  for name; do
+    if [ -d "$out/$from/$name/checkpoint" ] && [ ! -e "$out/$to/$name" ]; then
+      mkdir -p "$out/$to" && cp -r "$out/$from/$name" "$out/$to/$name"
     fi
   done
 }
@@ -116,3 +117,21 @@ for seed in 1 2 3 4 5; do ablation halfcheetah 1000000 "$seed"; done
 for seed in 4 5; do ablation racecar 1000000 "$seed"; done
 authors racecar-raw5 racecar --conditions EtE --set run.steps=1000000 --seeds 1,2,3
 for seed in 1 2 3 4 5 6 7 8 9 10; do ablation walker2d 2000000 "$seed"; done
+# 8. issue 44's third part, five times the budget: the main grid to 10^7 steps (walker2d-main-1e7),
+#    StS* and StS first (claim a), then EtE (claims b, c); then HalfCheetah's EtE and StS* to 5·10^6
+#    (halfcheetah-5e6). A run whose 2·10^6-step (10^6) checkpoint is still here goes on from a copy
+#    of it; any other trains again from the start, with the committed run's numbers up to there.
+for seed in 1 2 3 4 5 6 7 8 9 10; do
+  go_on_from walker2d-main walker2d-main-1e7 "walker2d-StS-s$seed" "walker2d-StS-star-s$seed"
+  authors walker2d-main-1e7 walker2d --conditions "StS,StS*" --set run.steps=10000000 --seeds "$seed"
+done
+for seeds in 1,2 3,4 5,6 7,8 9,10; do
+  for seed in ${seeds/,/ }; do go_on_from walker2d-main walker2d-main-1e7 "walker2d-EtE-s$seed"; done
+  ete walker2d-main-1e7 walker2d 10000000 "$seeds"
+done
+for seed in 1 2 3 4 5; do
+  go_on_from halfcheetah halfcheetah-5e6 "halfcheetah-StS-star-s$seed" "halfcheetah-EtE-s$seed"
+  PARALLEL=1 authors halfcheetah-5e6 halfcheetah --conditions "StS*" --set run.steps=5000000 --seeds "$seed" & sts=$!
+  PARALLEL=1 ete halfcheetah-5e6 halfcheetah 5000000 "$seed" & ete=$!
+  wait "$sts" && wait "$ete"
+done

@@ -20,11 +20,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
+
+from timers import Timers, python, run_child, worker_hook
+from timers import records as timer_records
 
 SHARE_DIR = "EVOFEAT_PHYSICS_SHARE"  # set in a training child: where its processes write their timers
 PARTS = ("physics", "env", "reset", "kernels", "wait")
@@ -40,42 +41,27 @@ def install_timers(out_dir: str) -> None:
     from evofeat.envs import lean_walkers, racecar
     from evofeat.rollout import lockstep
 
-    clock = time.perf_counter
-    sums = dict.fromkeys(PARTS, 0.0)
-    started = clock()
-
-    def timed(function, part, less=None):
-        def wrapper(*args, **kwargs):
-            begin = clock()
-            inner = sums[less] if less else 0.0
-            try:
-                return function(*args, **kwargs)
-            finally:
-                sums[part] += clock() - begin - ((sums[less] - inner) if less else 0.0)
-
-        return wrapper
-
-    pybullet.stepSimulation = timed(pybullet.stepSimulation, "physics")
+    timers = Timers(PARTS)
+    timers.patch(pybullet, "stepSimulation", "physics")
     for cls in (lean_walkers.LeanWalkerBase, racecar.RacecarEnv):
-        cls.step = timed(cls.step, "env", less="physics")
-        cls.reset = timed(cls.reset, "reset")
+        timers.patch(cls, "step", "env", less=["physics"])
+        timers.patch(cls, "reset", "reset")
 
     make_kernel = lockstep.make_kernel
 
     def timed_kernel(*args, **kwargs):
         kernel = make_kernel(*args, **kwargs)
-        kernel.features = timed(kernel.features, "kernels")
-        kernel.acted = timed(kernel.acted, "kernels")
+        kernel.features = timers.wrap(kernel.features, "kernels")
+        kernel.acted = timers.wrap(kernel.acted, "kernels")
         return kernel
 
     lockstep.make_kernel = timed_kernel
 
     def dump() -> None:
-        record = dict(sums, total=clock() - started, cpu=time.process_time())
-        Path(out_dir, f"{os.getpid()}.json").write_text(json.dumps(record))
+        timers.dump(out_dir)
 
-    recv, send = connection.Connection.recv, connection.Connection.send
-    connection.Connection.recv = timed(recv, "wait")
+    send = connection.Connection.send
+    timers.patch(connection.Connection, "recv", "wait")
 
     def send_and_dump(self, obj):
         send(self, obj)
@@ -108,28 +94,16 @@ def child(args: argparse.Namespace) -> None:
 
 def measure(tree: str, env: str, condition: str, steps: int, workers: int, random_episodes: int) -> dict:
     """A child training with the timers in every process; the workers' sums added up."""
-    here = Path(__file__).resolve()
     with tempfile.TemporaryDirectory() as share:
-        hook = Path(share, "hook")
-        hook.mkdir()
-        # spawned workers import sitecustomize at start-up, and so install the timers themselves
-        hook.joinpath("sitecustomize.py").write_text(
-            "import os, sys\n"
-            "if os.environ.get('EVOFEAT_PHYSICS_SHARE') and '--multiprocessing-fork' in sys.argv:\n"
-            f"    sys.path.insert(0, {str(here.parent)!r})\n"
-            "    import physics_share\n"
-            "    physics_share.install_timers(os.environ['EVOFEAT_PHYSICS_SHARE'])\n"
-        )
+        hook = worker_hook(Path(share, "hook"), SHARE_DIR, "physics_share", "install_timers")
         timers = Path(share, "timers")
         timers.mkdir()
-        env_vars = dict(os.environ, PYTHONPATH=f"{hook}{os.pathsep}{os.path.abspath(tree)}", **{SHARE_DIR: str(timers)})
-        command = [
-            sys.executable, str(here), "--child", "--env", env, "--condition", condition, "--steps", str(steps),
+        command = python(
+            "physics_share.py", "--child", "--env", env, "--condition", condition, "--steps", str(steps),
             "--workers", str(workers), "--random-episodes", str(random_episodes),
-        ]
-        output = subprocess.run(command, env=env_vars, check=True, capture_output=True, text=True).stdout
-        result = json.loads(output.strip().splitlines()[-1])
-        records = [json.loads(p.read_text()) for p in timers.glob("*.json")]
+        )
+        result = run_child(command, [hook, tree], {SHARE_DIR: str(timers)})
+        records = timer_records(timers)
     result["processes"] = len(records)
     for key in (*PARTS, "total"):
         result[key] = sum(r[key] for r in records)

@@ -26,7 +26,8 @@ class Timers:
 
     `less` parts timed inside a wrapped call are subtracted from its own part (the env's step less
     the physics within it). With `nested=True` every wrapped call inside another counts for its own
-    part only: the outer call's part gets its time less that of the timed calls it made."""
+    part only: the outer call's part gets its time less that of the timed calls it made, unless the
+    outer one was wrapped `whole`: then the calls inside it are its own."""
 
     def __init__(self, parts: Iterable[str], nested: bool = False) -> None:
         self.clock = time.perf_counter
@@ -34,19 +35,24 @@ class Timers:
         self.started = self.clock()
         self._nested = nested
         self._inner = [0.0]  # per open call: seconds of the timed calls inside it (nested)
+        self._whole = 0  # open `whole` calls
 
-    def wrap(self, function: Callable, part: str, less: Iterable[str] = ()) -> Callable:
+    def wrap(self, function: Callable, part: str, less: Iterable[str] = (), whole: bool = False) -> Callable:
         less = tuple(less)
         sums, clock = self.sums, self.clock
 
         def wrapper(*args: Any, **kwargs: Any) -> Any:
+            if self._whole:
+                return function(*args, **kwargs)
             begin = clock()
             before = sum(sums[p] for p in less)
             if self._nested:
                 self._inner.append(0.0)
+            self._whole += whole
             try:
                 return function(*args, **kwargs)
             finally:
+                self._whole -= whole
                 elapsed = clock() - begin
                 own = elapsed - (sum(sums[p] for p in less) - before)
                 if self._nested:
@@ -56,9 +62,9 @@ class Timers:
 
         return wrapper
 
-    def patch(self, owner: Any, name: str, part: str, less: Iterable[str] = ()) -> None:
+    def patch(self, owner: Any, name: str, part: str, less: Iterable[str] = (), whole: bool = False) -> None:
         """`owner.name` (a function of a module or class) wrapped in place."""
-        setattr(owner, name, self.wrap(getattr(owner, name), part, less))
+        setattr(owner, name, self.wrap(getattr(owner, name), part, less, whole))
 
     def dump(self, out_dir: str | os.PathLike[str], **extra: float) -> None:
         """The sums, the time since the timers started and the process's CPU time, to out_dir/<pid>.json."""

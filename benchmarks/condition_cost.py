@@ -1,0 +1,201 @@
+"""Where the wall time of a training goes, by condition (not a test: prints numbers).
+
+Each training is the authors' walker2d preset (presets/authors/walker2d.toml) under one condition,
+in a child process of its own, as the grid runs it: 2 runs at once (seeds 1 and 2), 1 worker each;
+`--serial` runs one at a time. The conditions take turns, round after round, so that a ratio to
+EtE compares trainings that shared the machine's load.
+
+Timers are wrapped around functions in the child's processes only (benchmarks/timers.py), so
+evofeat carries no timer code. In the worker, physics_share.py's timers: `step` is the worker's
+time less `idle`, its wait for the next chunk. In the driver, nested timers (a timed call's own
+time, less the timed calls inside it):
+
+- backend: handing out the chunks and waiting for the results (the worker steps meanwhile);
+- dataset: the random-action episodes, their backend calls included;
+- pretrain: filling the buffer with them and the pre-training epochs;
+- ask/tell: the strategy's ask and tell, and the input statistics' update;
+- centroid: planning and cutting the centroid's episodes (CentroidSampler, its calls less the backend);
+- export: the extractor's numpy weights for the workers, made anew after each training;
+- buffer: episodes into a buffer (the generation's fresh data and the * conditions' renewal);
+- mse policy, mse buffer, drift: feature_mse_policy, feature_mse_buffer and feature_drift's probe;
+- training: the continual training of the * conditions;
+- checkpoint: the run's state snapshot (Trainer.state_dict) and its writes;
+- row: the generation's metrics row, trace and TensorBoard, and best.npz;
+- other: the rest of the wall time (start-up, the workers' spawn, the loop itself).
+
+steps/s counts every environment step (steps_es + steps_post + steps_features of metrics.csv's
+last row) over the metrics' wall_time; the shares are of the whole `evofeat.train` call.
+
+    python benchmarks/condition_cost.py --steps 20000
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from timers import Timers, child_result, python, start_child, worker_hook
+from timers import records as timer_records
+
+DRIVER_DIR = "EVOFEAT_CONDITION_COST"  # set in a training child: where its driver writes its timers
+WORKER_DIR = "EVOFEAT_PHYSICS_SHARE"  # physics_share's: where its workers write theirs
+DRIVER_PARTS = (
+    "backend", "dataset", "pretrain", "ask/tell", "centroid", "export", "buffer",
+    "mse policy", "mse buffer", "drift", "training", "checkpoint", "row",
+)
+CONDITIONS = "EtE,AE*,AE-FM*,StS*,FStS*"
+PRESET = "authors/walker2d"
+
+
+def install_driver_timers() -> Timers:
+    """Wrap the generation loop's parts in this process (the driver, before the Trainer runs)."""
+    from evofeat.es import STRATEGIES
+    from evofeat.features.buffer import EpisodeBuffer
+    from evofeat.features.extractors import Extractor
+    from evofeat.rollout.pool import PoolBackend
+    from evofeat.rundir.store import RunStore
+    from evofeat.training.centroid import CentroidSampler
+    from evofeat.training.checkpoints import Checkpoints
+    from evofeat.training.feature_phase import FeatureLearning
+    from evofeat.training.policy_input import PolicyInput
+    from evofeat.training.pretraining import Pretraining
+    from evofeat.training.trainer import Trainer
+
+    timers = Timers(DRIVER_PARTS, nested=True)
+    for name in ("evaluate", "evaluate_many"):
+        timers.patch(PoolBackend, name, "backend")
+    timers.patch(Pretraining, "random_dataset", "dataset", whole=True)
+    for name in ("fill", "pretrain"):
+        timers.patch(FeatureLearning, name, "pretrain", whole=True)
+    for cls in {cls for cls in STRATEGIES.values()}:
+        for name in ("ask", "tell"):
+            timers.patch(cls, name, "ask/tell")
+    timers.patch(PolicyInput, "update", "ask/tell")
+    for name in ("first_batches", "collect"):
+        timers.patch(CentroidSampler, name, "centroid")
+    timers.patch(Extractor, "export", "export")
+    timers.patch(EpisodeBuffer, "add", "buffer")
+    timers.patch(Extractor, "mse", "mse policy")  # the one call outside _buffer_mse
+    timers.patch(FeatureLearning, "_buffer_mse", "mse buffer", whole=True)
+    timers.patch(FeatureLearning, "_probed", "drift", whole=True)
+    timers.patch(FeatureLearning, "_train", "training", whole=True)
+    timers.patch(Trainer, "state_dict", "checkpoint", whole=True)
+    timers.patch(Checkpoints, "save", "checkpoint", whole=True)
+    timers.patch(Trainer, "_record", "row")
+    timers.patch(RunStore, "save_best", "row", whole=True)
+    return timers
+
+
+def child(args: argparse.Namespace) -> None:
+    """One training, timed; prints a JSON line."""
+    os.environ.update({k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")})
+    import evofeat
+
+    timers = install_driver_timers()
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        run = evofeat.train(
+            PRESET, out=out, progress=False, condition=args.condition, seed=args.seed, steps=args.steps, workers=1,
+            backend="processes",
+        )
+        wall = time.perf_counter() - start
+        with open(Path(run.path, "metrics.csv"), newline="") as f:
+            last = list(csv.DictReader(f))[-1]
+    timers.dump(os.environ[DRIVER_DIR], wall=wall)
+    steps = sum(int(last[k]) for k in ("steps_es", "steps_post", "steps_features"))
+    print(json.dumps({"wall": wall, "steps": steps, "wall_time": float(last["wall_time"])}))
+
+
+def start(condition: str, seed: int, steps: int, share: Path):
+    """A child training, started; `finish` waits for it and gathers its timers."""
+    hook = worker_hook(share / "hook", WORKER_DIR, "physics_share", "install_timers")
+    folders = {name: share / name for name in ("driver", "workers")}
+    for folder in folders.values():
+        folder.mkdir()
+    command = python("condition_cost.py", "--child", "--condition", condition, "--seed", str(seed), "--steps", str(steps))
+    tree = Path(__file__).resolve().parents[1] / "src"
+    path = [hook, tree, *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep))]
+    process = start_child(command, path, {
+        DRIVER_DIR: str(folders["driver"]), WORKER_DIR: str(folders["workers"]),
+    })
+    return process, folders
+
+
+def finish(process, folders: dict[str, Path]) -> dict[str, float]:
+    result = child_result(process)
+    (driver,) = timer_records(folders["driver"])
+    workers = timer_records(folders["workers"])
+    result.update({part: driver[part] for part in DRIVER_PARTS})
+    result["other"] = result["wall"] - sum(driver[part] for part in DRIVER_PARTS)
+    result["idle"] = sum(w["wait"] for w in workers)
+    result["step"] = sum(w["total"] for w in workers) - result["idle"]
+    return result
+
+
+def measure(condition: str, steps: int, runs: int) -> list[dict[str, float]]:
+    """`runs` trainings of `condition` at once (seeds 1..runs)."""
+    with tempfile.TemporaryDirectory() as share:
+        started = []
+        for seed in range(1, runs + 1):
+            Path(share, str(seed)).mkdir()
+            started.append(start(condition, seed, steps, Path(share, str(seed))))
+        return [finish(*s) for s in started]
+
+
+COLUMNS = ("step", "idle", *DRIVER_PARTS, "other")
+
+
+def table(results: dict[str, list[dict[str, float]]]) -> str:
+    """Markdown: per condition steps/s, its ratio to EtE, and each part's mean share of the wall time."""
+    rate = {c: statistics.mean(r["steps"] / r["wall_time"] for r in runs) for c, runs in results.items()}
+    base = rate.get("EtE")
+    lines = [
+        "| condition | runs | steps/s | / EtE | wall s | " + " | ".join(COLUMNS) + " |",
+        "|---|---|---|---|---|" + "---|" * len(COLUMNS),
+    ]
+    for condition, runs in results.items():
+        shares = [statistics.mean(r[c] / r["wall"] for r in runs) for c in COLUMNS]
+        ratio = f"{rate[condition] / base:.3f}" if base else "-"
+        wall = statistics.mean(r["wall"] for r in runs)
+        lines.append(
+            f"| {condition} | {len(runs)} | {rate[condition]:,.0f} | {ratio} | {wall:.1f} | "
+            + " | ".join(f"{s:.3f}" for s in shares) + " |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--condition", help=argparse.SUPPRESS)
+    parser.add_argument("--seed", type=int, default=1, help=argparse.SUPPRESS)
+    parser.add_argument("--conditions", default=CONDITIONS, help="comma-separated, taking turns (EtE first: the ratios' base)")
+    parser.add_argument("--steps", type=int, default=30_000, help="each run's budget (the preset counts the samples' steps)")
+    parser.add_argument("--serial", action="store_true", help="one run at a time (default: 2 at once, as the grid)")
+    parser.add_argument("--rounds", type=int, default=1, help="times each condition runs, in turns")
+    args = parser.parse_args()
+    if args.child:
+        child(args)
+        return
+    conditions = args.conditions.split(",")
+    results: dict[str, list[dict[str, float]]] = {c: [] for c in conditions}
+    for round_ in range(args.rounds):
+        for condition in conditions:
+            runs = measure(condition, args.steps, 1 if args.serial else 2)
+            results[condition] += runs
+            rates = ", ".join(f"{r['steps'] / r['wall_time']:,.0f}" for r in runs)
+            walls = ", ".join(f"{r['wall']:.1f}" for r in runs)
+            print(f"round {round_ + 1} {condition}: {rates} steps/s, wall {walls} s", flush=True)
+    setting = "one run at a time" if args.serial else "2 runs at once"
+    print(f"\nwalker2d, {PRESET}, {args.steps:,} steps a run, 1 worker each, {setting}; shares of the wall time\n")
+    print(table(results))
+
+
+if __name__ == "__main__":
+    main()

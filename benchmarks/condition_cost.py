@@ -6,8 +6,9 @@ in a child process of its own, as the grid runs it: 2 runs at once (seeds 1 and 
 EtE compares trainings that shared the machine's load.
 
 Timers are wrapped around functions in the child's processes only (benchmarks/timers.py), so
-evofeat carries no timer code. In the worker, physics_share.py's timers: `step` is the worker's
-time less `idle`, its wait for the next chunk. In the driver, nested timers (a timed call's own
+evofeat carries no timer code. In the worker, physics_share.py's timers: `kernels` are the
+feature kernel's calls, `idle` its wait for the next chunk, and `step` the rest of its time (the
+physics, the env, its resets, the policy and the pipes). In the driver, nested timers (a timed call's own
 time, less the timed calls inside it):
 
 - backend: handing out the chunks and waiting for the results (the worker steps meanwhile);
@@ -19,9 +20,11 @@ time, less the timed calls inside it):
 - buffer: episodes into a buffer (the generation's fresh data and the * conditions' renewal);
 - mse policy, mse buffer, drift: feature_mse_policy, feature_mse_buffer and feature_drift's probe;
 - training: the continual training of the * conditions;
+- learn: the rest of a generation's feature phase (FeatureLearning.learn's own time);
 - checkpoint: the run's state snapshot (Trainer.state_dict) and its writes;
 - row: the generation's metrics row, trace and TensorBoard, and best.npz;
-- other: the rest of the wall time (start-up, the workers' spawn, the loop itself).
+- setup: the Trainer's construction and the workers' start (make_backend);
+- other: the rest of the wall time (imports, the run directory, the loop itself).
 
 steps/s counts every environment step (steps_es + steps_post + steps_features of metrics.csv's
 last row) over the metrics' wall_time; the shares are of the whole `evofeat.train` call.
@@ -46,8 +49,8 @@ from timers import records as timer_records
 DRIVER_DIR = "EVOFEAT_CONDITION_COST"  # set in a training child: where its driver writes its timers
 WORKER_DIR = "EVOFEAT_PHYSICS_SHARE"  # physics_share's: where its workers write theirs
 DRIVER_PARTS = (
-    "backend", "dataset", "pretrain", "ask/tell", "centroid", "export", "buffer",
-    "mse policy", "mse buffer", "drift", "training", "checkpoint", "row",
+    "setup", "backend", "dataset", "pretrain", "ask/tell", "centroid", "export", "buffer",
+    "mse policy", "mse buffer", "drift", "training", "learn", "checkpoint", "row",
 )
 CONDITIONS = "EtE,AE*,AE-FM*,StS*,FStS*"
 PRESET = "authors/walker2d"
@@ -65,9 +68,12 @@ def install_driver_timers() -> Timers:
     from evofeat.training.feature_phase import FeatureLearning
     from evofeat.training.policy_input import PolicyInput
     from evofeat.training.pretraining import Pretraining
+    from evofeat.training import trainer
     from evofeat.training.trainer import Trainer
 
     timers = Timers(DRIVER_PARTS, nested=True)
+    timers.patch(Trainer, "__init__", "setup")
+    timers.patch(trainer, "make_backend", "setup", whole=True)
     for name in ("evaluate", "evaluate_many"):
         timers.patch(PoolBackend, name, "backend")
     timers.patch(Pretraining, "random_dataset", "dataset", whole=True)
@@ -85,6 +91,7 @@ def install_driver_timers() -> Timers:
     timers.patch(FeatureLearning, "_buffer_mse", "mse buffer", whole=True)
     timers.patch(FeatureLearning, "_probed", "drift", whole=True)
     timers.patch(FeatureLearning, "_train", "training", whole=True)
+    timers.patch(FeatureLearning, "learn", "learn")
     timers.patch(Trainer, "state_dict", "checkpoint", whole=True)
     timers.patch(Checkpoints, "save", "checkpoint", whole=True)
     timers.patch(Trainer, "_record", "row")
@@ -109,7 +116,7 @@ def child(args: argparse.Namespace) -> None:
             last = list(csv.DictReader(f))[-1]
     timers.dump(os.environ[DRIVER_DIR], wall=wall)
     steps = sum(int(last[k]) for k in ("steps_es", "steps_post", "steps_features"))
-    print(json.dumps({"wall": wall, "steps": steps, "wall_time": float(last["wall_time"])}))
+    print(json.dumps({"wall": wall, "steps": steps, "wall_time": float(last["wall_time"]), "generations": int(last["generation"])}))
 
 
 def start(condition: str, seed: int, steps: int, share: Path):
@@ -134,7 +141,8 @@ def finish(process, folders: dict[str, Path]) -> dict[str, float]:
     result.update({part: driver[part] for part in DRIVER_PARTS})
     result["other"] = result["wall"] - sum(driver[part] for part in DRIVER_PARTS)
     result["idle"] = sum(w["wait"] for w in workers)
-    result["step"] = sum(w["total"] for w in workers) - result["idle"]
+    result["kernels"] = sum(w["kernels"] for w in workers)
+    result["step"] = sum(w["total"] for w in workers) - result["idle"] - result["kernels"]
     return result
 
 
@@ -148,7 +156,7 @@ def measure(condition: str, steps: int, runs: int) -> list[dict[str, float]]:
         return [finish(*s) for s in started]
 
 
-COLUMNS = ("step", "idle", *DRIVER_PARTS, "other")
+COLUMNS = ("step", "kernels", "idle", *DRIVER_PARTS, "other")
 
 
 def table(results: dict[str, list[dict[str, float]]]) -> str:
@@ -156,15 +164,16 @@ def table(results: dict[str, list[dict[str, float]]]) -> str:
     rate = {c: statistics.mean(r["steps"] / r["wall_time"] for r in runs) for c, runs in results.items()}
     base = rate.get("EtE")
     lines = [
-        "| condition | runs | steps/s | / EtE | wall s | " + " | ".join(COLUMNS) + " |",
-        "|---|---|---|---|---|" + "---|" * len(COLUMNS),
+        "| condition | runs | generations | steps/s | / EtE | wall s | " + " | ".join(COLUMNS) + " |",
+        "|---|---|---|---|---|---|" + "---|" * len(COLUMNS),
     ]
     for condition, runs in results.items():
         shares = [statistics.mean(r[c] / r["wall"] for r in runs) for c in COLUMNS]
         ratio = f"{rate[condition] / base:.3f}" if base else "-"
         wall = statistics.mean(r["wall"] for r in runs)
+        generations = statistics.mean(r["generations"] for r in runs)
         lines.append(
-            f"| {condition} | {len(runs)} | {rate[condition]:,.0f} | {ratio} | {wall:.1f} | "
+            f"| {condition} | {len(runs)} | {generations:.0f} | {rate[condition]:,.0f} | {ratio} | {wall:.1f} | "
             + " | ".join(f"{s:.3f}" for s in shares) + " |"
         )
     return "\n".join(lines)

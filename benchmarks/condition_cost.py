@@ -27,7 +27,10 @@ time, less the timed calls inside it):
 - other: the rest of the wall time (imports, the run directory, the loop itself).
 
 steps/s counts every environment step (steps_es + steps_post + steps_features of metrics.csv's
-last row) over the metrics' wall_time; the shares are of the whole `evofeat.train` call.
+last row) over the metrics' wall_time; generations' steps/s leaves out the random dataset and the
+pre-training (their steps and time), as a paper-length run, whose generations outweigh them,
+would. The shares are of the whole `evofeat.train` call. The timers assume one thread in the
+driver (features.overlap off, as in the preset).
 
     python benchmarks/condition_cost.py --steps 20000
 """
@@ -105,6 +108,17 @@ def child(args: argparse.Namespace) -> None:
     import evofeat
 
     timers = install_driver_timers()
+    from evofeat.training.budget import COUNTERS
+    from evofeat.training.trainer import Trainer
+
+    pretrained = {"steps": 0, "wall_time": 0.0}  # the counters when pre-training ended (EtE: none)
+    pretrain = Trainer.pretrain
+
+    def counted_pretrain(self, *args, **kwargs):
+        pretrain(self, *args, **kwargs)
+        pretrained.update(steps=sum(self.counters[k] for k in COUNTERS), wall_time=self.counters["wall_time"])
+
+    Trainer.pretrain = counted_pretrain
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
         run = evofeat.train(
@@ -116,7 +130,11 @@ def child(args: argparse.Namespace) -> None:
             last = list(csv.DictReader(f))[-1]
     timers.dump(os.environ[DRIVER_DIR], wall=wall)
     steps = sum(int(last[k]) for k in ("steps_es", "steps_post", "steps_features"))
-    print(json.dumps({"wall": wall, "steps": steps, "wall_time": float(last["wall_time"]), "generations": int(last["generation"])}))
+    wall_time = float(last["wall_time"])
+    print(json.dumps({
+        "wall": wall, "steps": steps, "wall_time": wall_time, "generations": int(last["generation"]),
+        "generation_rate": (steps - pretrained["steps"]) / (wall_time - pretrained["wall_time"]),
+    }))
 
 
 def start(condition: str, seed: int, steps: int, share: Path):
@@ -162,18 +180,22 @@ COLUMNS = ("step", "kernels", "idle", *DRIVER_PARTS, "other")
 def table(results: dict[str, list[dict[str, float]]]) -> str:
     """Markdown: per condition steps/s, its ratio to EtE, and each part's mean share of the wall time."""
     rate = {c: statistics.mean(r["steps"] / r["wall_time"] for r in runs) for c, runs in results.items()}
-    base = rate.get("EtE")
+    generation_rate = {c: statistics.mean(r["generation_rate"] for r in runs) for c, runs in results.items()}
+    base, generation_base = rate.get("EtE"), generation_rate.get("EtE")
     lines = [
-        "| condition | runs | generations | steps/s | / EtE | wall s | " + " | ".join(COLUMNS) + " |",
-        "|---|---|---|---|---|---|" + "---|" * len(COLUMNS),
+        "| condition | runs | generations | steps/s | / EtE | generations' steps/s | / EtE | wall s | "
+        + " | ".join(COLUMNS) + " |",
+        "|---|---|---|---|---|---|---|---|" + "---|" * len(COLUMNS),
     ]
     for condition, runs in results.items():
         shares = [statistics.mean(r[c] / r["wall"] for r in runs) for c in COLUMNS]
         ratio = f"{rate[condition] / base:.3f}" if base else "-"
+        generation_ratio = f"{generation_rate[condition] / generation_base:.3f}" if generation_base else "-"
         wall = statistics.mean(r["wall"] for r in runs)
         generations = statistics.mean(r["generations"] for r in runs)
         lines.append(
-            f"| {condition} | {len(runs)} | {generations:.0f} | {rate[condition]:,.0f} | {ratio} | {wall:.1f} | "
+            f"| {condition} | {len(runs)} | {generations:.0f} | {rate[condition]:,.0f} | {ratio} | "
+            f"{generation_rate[condition]:,.0f} | {generation_ratio} | {wall:.1f} | "
             + " | ".join(f"{s:.3f}" for s in shares) + " |"
         )
     return "\n".join(lines)
@@ -198,9 +220,9 @@ def main() -> None:
         for condition in conditions:
             runs = measure(condition, args.steps, 1 if args.serial else 2)
             results[condition] += runs
-            rates = ", ".join(f"{r['steps'] / r['wall_time']:,.0f}" for r in runs)
+            rates = ", ".join(f"{r['steps'] / r['wall_time']:,.0f} ({r['generation_rate']:,.0f})" for r in runs)
             walls = ", ".join(f"{r['wall']:.1f}" for r in runs)
-            print(f"round {round_ + 1} {condition}: {rates} steps/s, wall {walls} s", flush=True)
+            print(f"round {round_ + 1} {condition}: {rates} steps/s (generations'), wall {walls} s", flush=True)
     setting = "one run at a time" if args.serial else "2 runs at once"
     print(f"\nwalker2d, {PRESET}, {args.steps:,} steps a run, 1 worker each, {setting}; shares of the wall time\n")
     print(table(results))

@@ -32,7 +32,7 @@ pre-training (their steps and time), as a paper-length run, whose generations ou
 would. The shares are of the whole `evofeat.train` call. The timers assume one thread in the
 driver (features.overlap off, as in the preset).
 
-    python benchmarks/condition_cost.py --steps 20000
+    python benchmarks/condition_cost.py --steps 20000 --rounds 2
 """
 
 from __future__ import annotations

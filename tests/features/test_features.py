@@ -33,6 +33,13 @@ def oscillator_episodes(n_episodes, length, seed):
     return episodes
 
 
+def windows(buffer, window, shift):
+    """The observation windows and targets the sequence extractors train on, unstandardised."""
+    obs = buffer.all_observations()
+    inputs, targets = buffer.window_index(window, shift)
+    return obs[inputs], obs[targets]
+
+
 def filled_buffer(episodes):
     buffer = EpisodeBuffer()
     for obs, actions in episodes:
@@ -184,7 +191,7 @@ def test_fsts_predicts_the_next_observation_better_than_repeating_the_last():
     ex = extractor("FStS", seed=3)
     ex.set_standardization(train.all_observations())
     ex.fit(train, epochs=40, max_updates=None, rng=np.random.default_rng(0))
-    inputs, targets = test.windows(5, shift=1)
+    inputs, targets = windows(test, 5, shift=1)
     x = torch.from_numpy(ex._standardize(inputs))
     y = ex._standardize(targets)
     with torch.no_grad():
@@ -192,6 +199,42 @@ def test_fsts_predicts_the_next_observation_better_than_repeating_the_last():
     model_error = np.mean((predicted_next - y[:, -1]) ** 2)
     repeat_error = np.mean((ex._standardize(inputs)[:, -1] - y[:, -1]) ** 2)
     assert model_error < 0.5 * repeat_error
+
+
+@pytest.mark.parametrize("kind", ["AE", "AE-FM", "StS", "FStS"])
+def test_some_samples_are_those_of_the_whole_set_bit_for_bit(kind):
+    """A generation's training and error build only the samples they read (Samples.take): each
+    must be the whole set's row, so that no number changes."""
+    buffer = filled_buffer(oscillator_episodes(5, 37, seed=2))
+    samples = extractor(kind, standardize_clip=1.5)._samples(buffer)
+    chosen = np.random.default_rng(0).permutation(samples.count)[:9]
+    for part, whole in zip(samples.take(chosen), samples.take(None)):
+        assert part.dtype == whole.dtype and part.flags.c_contiguous
+        np.testing.assert_array_equal(part, whole[chosen])
+
+
+@pytest.mark.parametrize("training", ["torch", "numpy-aefm"])
+@pytest.mark.parametrize("kind", ["AE", "AE-FM", "StS"])
+def test_a_capped_phase_trains_as_minibatches_of_the_whole_set_would(kind, training):
+    """3 updates on a buffer of many minibatches, built one minibatch at a time, against the same
+    updates on minibatches indexed from the whole set, built at once."""
+    buffer = filled_buffer(oscillator_episodes(50, 37, seed=2))
+    capped, reference = extractor(kind, training=training), extractor(kind, training=training)
+    capped.fit(buffer, epochs=1, max_updates=3, rng=np.random.default_rng(4))
+    whole = [np.ascontiguousarray(a) for a in reference._samples(buffer).take(None)]
+    order, size = np.random.default_rng(4).permutation(len(whole[0])), reference._minibatch()
+    update = reference._numpy_update()
+    for start in range(0, 3 * size, size):
+        batch = [d[order[start : start + size]] for d in whole]
+        if update is not None:
+            update(*batch)
+        else:
+            reference._torch_update(reference._tensors(batch))
+    if update is not None:
+        update.sync()
+    for (name, a), (_, b) in zip(capped.state_dict().items(), reference.state_dict().items()):
+        if name != "version":
+            np.testing.assert_array_equal(a, b, err_msg=name)
 
 
 def test_max_updates_caps_training_and_version_changes_only_when_trained():
@@ -215,7 +258,7 @@ def test_buffer_capacity_oldest_first_and_windows_within_episodes():
     buffer.add(np.full((2, 2), 99.0), np.zeros((1, 1)))
     assert buffer.transitions <= 100
     assert buffer.episodes[0][0][0, 0] == 1.0 and buffer.episodes[-1][0][0, 0] == 99.0
-    inputs, targets = buffer.windows(5, shift=1)
+    inputs, targets = windows(buffer, 5, shift=1)
     assert len(inputs) == buffer.transitions
     for window in np.concatenate([inputs, targets], axis=1):
         assert len(np.unique(window[:, 0])) == 1, "a window mixes two episodes"
@@ -225,13 +268,14 @@ def test_buffer_windows_repeat_the_first_observation_at_episode_start():
     buffer = EpisodeBuffer()
     obs = np.arange(7, dtype=float)[:, None]
     buffer.add(obs, np.zeros((6, 1)))
-    inputs, targets = buffer.windows(5, shift=1)
+    inputs, targets = windows(buffer, 5, shift=1)
     np.testing.assert_array_equal(inputs[0, :, 0], [0, 0, 0, 0, 0])
     np.testing.assert_array_equal(inputs[2, :, 0], [0, 0, 0, 1, 2])
     np.testing.assert_array_equal(inputs[5, :, 0], [1, 2, 3, 4, 5])
     np.testing.assert_array_equal(targets[5, :, 0], [2, 3, 4, 5, 6])
-    o, a, nxt, mask = buffer.sequences(4)
-    assert o.shape == (2, 4, 1) and mask.sum() == 6
+    o_idx, a_idx, mask = buffer.sequence_index(4)
+    o, nxt = buffer.all_observations()[o_idx], buffer.all_observations()[o_idx + 1]
+    assert o.shape == (2, 4, 1) and a_idx.shape == (2, 4) and mask.sum() == 6
     np.testing.assert_array_equal(nxt[mask][:, 0], o[mask][:, 0] + 1)
 
 

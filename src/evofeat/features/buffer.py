@@ -62,20 +62,21 @@ class EpisodeBuffer:
         t = np.concatenate([np.arange(n) for n in lengths])
         return np.repeat(obs_starts, lengths) + t, t
 
-    def windows(self, window: int, shift: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """Inputs o_{t-w+1..t} and targets o_{t-w+1+shift..t+shift} for every step t, both
-        (N, window, obs); before an episode's start the window repeats o_0 (as at inference)."""
-        obs, _, _ = self.concatenated()
+    def window_index(self, window: int, shift: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """For every step t, the rows of the stacked observations of its input window
+        o_{t-w+1..t} and of its targets o_{t-w+1+shift..t+shift}, (N, window) each; before an
+        episode's start the window repeats o_0 (as at inference)."""
         rows, t = self.step_index()
         offsets = np.arange(-window + 1, 1)
         inputs = rows[:, None] - t[:, None] + np.maximum(t[:, None] + offsets, 0)
         targets = rows[:, None] - t[:, None] + np.maximum(t[:, None] + offsets + shift, 0)
-        return obs[inputs], obs[targets]
+        return inputs, targets
 
-    def sequences(self, length: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Chunks of at most `length` steps: o_t, a_t, o_{t+1} (each (N, length, ·)) and a mask of
-        the valid steps; chunks never cross an episode boundary."""
-        obs, actions, obs_starts = self.concatenated()
+    def sequence_index(self, length: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Chunks of at most `length` steps, as rows of the stacked observations (o_t; o_{t+1} is
+        the next row) and actions, (N, length) each, and a mask of the valid steps; chunks never
+        cross an episode boundary."""
+        _, _, obs_starts = self.concatenated()
         act_starts = obs_starts - np.arange(len(obs_starts))
         starts_o, starts_a, sizes = [], [], []
         for (o, a), so, sa in zip(self.episodes, obs_starts, act_starts):
@@ -89,7 +90,7 @@ class EpisodeBuffer:
         clipped = np.minimum(steps[None, :], sizes[:, None] - 1)
         o_idx = np.array(starts_o)[:, None] + clipped
         a_idx = np.array(starts_a)[:, None] + clipped
-        return obs[o_idx], actions[a_idx], obs[o_idx + 1], mask
+        return o_idx, a_idx, mask
 
     def all_observations(self) -> np.ndarray:
         return self.concatenated()[0]

@@ -32,6 +32,21 @@ EVAL_CHUNK = 4096
 
 
 @dataclass(frozen=True)
+class Samples:
+    """An extractor's samples over a buffer, built on demand: `take(indices)` gives those samples'
+    arrays alone (None: all of them), equal bit for bit to indexing the whole set, since every
+    value is a gather and an elementwise standardisation. A generation's training (10 minibatches)
+    and error (2,048 samples) read a few of a buffer's tens of thousands."""
+
+    count: int
+    take: Callable[[np.ndarray | None], tuple[np.ndarray, ...]]
+
+
+def _rows(index: np.ndarray, chosen: np.ndarray | None) -> np.ndarray:
+    return index if chosen is None else index[chosen]
+
+
+@dataclass(frozen=True)
 class ExtractorSettings:
     """The [features] keys an extractor reads; their defaults live in config.FeaturesSection."""
 
@@ -72,7 +87,7 @@ class Extractor:
     def _build(self) -> nn.Module:
         raise NotImplementedError
 
-    def _samples(self, buffer: EpisodeBuffer) -> tuple[np.ndarray, ...]:
+    def _samples(self, buffer: EpisodeBuffer) -> Samples:
         raise NotImplementedError
 
     def _loss(self, *batch: torch.Tensor) -> torch.Tensor:
@@ -108,12 +123,12 @@ class Extractor:
     def _standardize(self, obs: np.ndarray) -> np.ndarray:
         return clip_standardized((obs - self.obs_mean) / self.obs_std, self.settings.standardize_clip).astype(np.float32)
 
-    def _tensors(self, buffer: EpisodeBuffer) -> list[torch.Tensor]:
-        return [torch.from_numpy(np.ascontiguousarray(a)).to(self.device) for a in self._samples(buffer)]
+    def _tensors(self, arrays: tuple[np.ndarray, ...]) -> list[torch.Tensor]:
+        return [torch.from_numpy(np.ascontiguousarray(a)).to(self.device) for a in arrays]
 
     def updates_per_epoch(self, buffer: EpisodeBuffer, scale: float = 1.0) -> int:
         """Minibatch updates in one epoch over `buffer`, or over `scale` times its samples."""
-        return math.ceil(len(self._samples(buffer)[0]) * scale / self._minibatch())
+        return math.ceil(self._samples(buffer).count * scale / self._minibatch())
 
     def fit(
         self,
@@ -130,28 +145,35 @@ class Extractor:
         epochs already done, so its minibatches are those of one that never stopped.
         `on_epoch(epochs done, updates, mean loss of the epoch)` follows each epoch."""
         update = self._numpy_update()
-        if update is not None:
-            data = [np.ascontiguousarray(a) for a in self._samples(buffer)]
-        else:
-            data = self._tensors(buffer)
+        if update is None:
             self.model.train()
-        n, size = data[0].shape[0], self._minibatch()
+        samples = self._samples(buffer)
+        n, size = samples.count, self._minibatch()
+        # a phase capped below one pass over the samples (a generation's) builds its minibatches
+        # alone; one that reads them all, or several times (pre-training), builds them once
+        whole = max_updates is None or (max_updates - updates_done) * size >= n
+        if whole:
+            arrays = samples.take(None)
+            data = [np.ascontiguousarray(a) for a in arrays] if update is not None else self._tensors(arrays)
         for _ in range(start_epoch):
             rng.permutation(n)
         updates = updates_done
         for epoch in range(start_epoch, epochs):
             if max_updates is not None and updates >= max_updates:
                 break
-            order = rng.permutation(n) if update is not None else torch.from_numpy(rng.permutation(n)).to(self.device)
+            order = rng.permutation(n)
+            if whole and update is None:
+                order = torch.from_numpy(order).to(self.device)
             total, count = 0.0, 0
             for start in range(0, n, size):
                 if max_updates is not None and updates >= max_updates:
                     break
                 idx = order[start : start + size]
+                batch = [d[idx] for d in data] if whole else samples.take(idx)
                 if update is not None:
-                    loss = update(*(d[idx] for d in data))
+                    loss = update(*batch)
                 else:
-                    loss = self._torch_update([d[idx] for d in data])
+                    loss = self._torch_update(batch if whole else self._tensors(batch))
                 updates += 1
                 if on_epoch is not None:
                     total, count = total + float(loss), count + 1
@@ -179,11 +201,11 @@ class Extractor:
     def mse(self, buffer: EpisodeBuffer, max_samples: int | None = None, rng: np.random.Generator | None = None) -> float:
         """Mean loss over the samples of `buffer` (the offset of the paper's figure 3), or over a
         random subset of `max_samples` of them to bound the cost on a large buffer."""
-        data = self._tensors(buffer)
-        n = data[0].shape[0]
+        samples = self._samples(buffer)
+        n, keep = samples.count, None
         if max_samples is not None and n > max_samples:
-            keep = torch.from_numpy(np.sort(rng.choice(n, max_samples, replace=False))).to(self.device)
-            data, n = [d[keep] for d in data], max_samples
+            keep, n = np.sort(rng.choice(n, max_samples, replace=False)), max_samples
+        data = self._tensors(samples.take(keep))
         total = 0.0
         self.model.eval()
         for start in range(0, n, EVAL_CHUNK):
@@ -236,10 +258,10 @@ class AEExtractor(Extractor):
     def _build(self) -> nn.Module:
         return AutoEncoder(self.obs_dim, self.settings.hidden)
 
-    def _samples(self, buffer: EpisodeBuffer) -> tuple[np.ndarray, ...]:
+    def _samples(self, buffer: EpisodeBuffer) -> Samples:
         obs, _, _ = buffer.concatenated()
         rows, _ = buffer.step_index()
-        return (self._standardize(obs[rows]),)
+        return Samples(len(rows), lambda chosen: (self._standardize(obs[_rows(rows, chosen)]),))
 
     def _loss(self, obs: torch.Tensor) -> torch.Tensor:
         return self.model.loss(obs)
@@ -262,9 +284,18 @@ class AEFMExtractor(Extractor):
         the other extractors (50 steps of one sequence by default)."""
         return max(1, self.settings.batch_size // self.settings.sequence_steps)
 
-    def _samples(self, buffer: EpisodeBuffer) -> tuple[np.ndarray, ...]:
-        obs, actions, next_obs, mask = buffer.sequences(self.settings.sequence_steps)
-        return self._standardize(obs), actions.astype(np.float32), self._standardize(next_obs), mask
+    def _samples(self, buffer: EpisodeBuffer) -> Samples:
+        obs, actions, _ = buffer.concatenated()
+        o_idx, a_idx, mask = buffer.sequence_index(self.settings.sequence_steps)
+
+        def take(chosen: np.ndarray | None) -> tuple[np.ndarray, ...]:
+            o = _rows(o_idx, chosen)
+            return (
+                self._standardize(obs[o]), actions[_rows(a_idx, chosen)].astype(np.float32),
+                self._standardize(obs[o + 1]), _rows(mask, chosen),
+            )
+
+        return Samples(len(mask), take)
 
     def _loss(self, obs, actions, next_obs, mask) -> torch.Tensor:
         recon, pred = self.model.losses(obs, actions, next_obs, mask)
@@ -282,9 +313,13 @@ class SequenceExtractor(Extractor):
     def _build(self) -> nn.Module:
         return SequenceToSequence(self.obs_dim, self.settings.hidden)
 
-    def _samples(self, buffer: EpisodeBuffer) -> tuple[np.ndarray, ...]:
-        inputs, targets = buffer.windows(self.settings.window, self.shift)
-        return self._standardize(inputs), self._standardize(targets)
+    def _samples(self, buffer: EpisodeBuffer) -> Samples:
+        obs, _, _ = buffer.concatenated()
+        inputs, targets = buffer.window_index(self.settings.window, self.shift)
+        return Samples(
+            len(inputs),
+            lambda chosen: (self._standardize(obs[_rows(inputs, chosen)]), self._standardize(obs[_rows(targets, chosen)])),
+        )
 
     def _loss(self, windows, targets) -> torch.Tensor:
         return self.model.loss(windows, targets)

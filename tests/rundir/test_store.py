@@ -1,8 +1,13 @@
-"""metrics.csv across versions of its columns."""
+"""metrics.csv across versions of its columns; npz files that are not what evofeat writes."""
 
 import math
+import pickle
 
-from evofeat.rundir.store import COUNT_COLUMNS, METRICS_COLUMNS, RunStore
+import numpy as np
+import pytest
+
+from evofeat.errors import EvofeatError
+from evofeat.rundir.store import COUNT_COLUMNS, METRICS_COLUMNS, RunStore, load_npz
 
 OLD_COLUMNS = [c for c in METRICS_COLUMNS if c != "feature_drift"]  # the table before feature_drift
 
@@ -40,3 +45,30 @@ def test_a_table_rewritten_on_resume_is_the_same_text_as_the_one_appended(tmp_pa
     assert store.metrics_path.read_text() == appended
     store.truncate_metrics(2)
     assert store.metrics_path.read_text() == "".join(appended.splitlines(keepends=True)[:3])
+
+
+@pytest.mark.parametrize(
+    "write, said",
+    [
+        (lambda path: path.write_bytes(b"garbage" * 100), "is not a valid npz file (not a zip archive)"),
+        (lambda path: path.write_bytes(pickle.dumps({"es/generation": 3})), "is not a valid npz file (not a zip archive)"),
+        (lambda path: np.savez(path, a=np.array([{"x": 1}], dtype=object)), "holds pickled objects, which evofeat never writes"),
+    ],
+    ids=["garbage", "a pickle", "an object array"],
+)
+def test_a_file_that_is_not_an_evofeat_npz_is_named_without_numpys_advice_to_unpickle_it(tmp_path, write, said):
+    path = tmp_path / "state.npz"
+    write(path)
+    with pytest.raises(EvofeatError) as refused:
+        load_npz(path)
+    assert said in str(refused.value) and str(path) in str(refused.value)
+    assert "allow_pickle" not in str(refused.value) and "trust" not in str(refused.value)
+
+
+def test_a_cut_npz_is_called_corrupted(tmp_path):
+    path = tmp_path / "best.npz"
+    np.savez(path, a=np.arange(1000.0))
+    whole = path.read_bytes()
+    path.write_bytes(whole[:200] + whole[-100:])  # the directory at the end stays: a zip whose entry is cut
+    with pytest.raises(EvofeatError, match="is corrupted"):
+        load_npz(path)

@@ -88,13 +88,22 @@ def save_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def load_npz(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of an npz file evofeat wrote. What numpy says of a file that is not one would
+    mislead: it reads anything that is not a zip archive as pickled data and suggests loading it
+    unsafely, and evofeat never writes pickles."""
+    if not path.is_file():
+        raise EvofeatError(f"{path} does not exist")
+    if not zipfile.is_zipfile(path):
+        raise EvofeatError(f"{path} is not a valid npz file (not a zip archive): it is corrupted or not an evofeat file")
     try:
         with np.load(path, allow_pickle=False) as data:
             return {key: data[key] for key in data.files}
-    except FileNotFoundError:
-        raise EvofeatError(f"{path} does not exist") from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        raise EvofeatError(f"{path} is corrupted or not an evofeat file ({err})") from None
+    except ValueError as err:
+        if "allow_pickle" in str(err):
+            raise EvofeatError(f"{path} holds pickled objects, which evofeat never writes: it is not an evofeat file") from None
+        raise EvofeatError(f"{path} is corrupted ({err})") from None
+    except (OSError, zipfile.BadZipFile, EOFError) as err:
+        raise EvofeatError(f"{path} is corrupted ({err})") from None
 
 
 class RunStore:

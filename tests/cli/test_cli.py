@@ -63,9 +63,17 @@ def test_train_resume_eval_and_protection_of_existing_runs(tmp_path):
     assert "mean return" in evaluated.stdout and evaluated.stdout.count("episode ") == 3
 
 
+@pytest.mark.parametrize("command", ["resume", "eval", "replay", "status", "report"])
+def test_a_path_that_does_not_exist_is_called_so_not_an_empty_folder(tmp_path, command):
+    missing = tmp_path / "no" / "such" / "dir"
+    refused = evofeat(command, missing)
+    assert_one_line_error(refused, f"{missing} does not exist")
+    assert "config.toml" not in refused.stderr
+
+
 def test_resume_and_eval_refuse_missing_or_corrupt_runs(tmp_path):
-    assert_one_line_error(evofeat("resume", tmp_path / "missing"), "missing", "not an evofeat run")
-    assert_one_line_error(evofeat("eval", tmp_path / "missing"), "not an evofeat run")
+    (tmp_path / "empty").mkdir()
+    assert_one_line_error(evofeat("resume", tmp_path / "empty"), "empty", "not an evofeat run directory (no config.toml)")
 
     ok = evofeat("train", "--steps", 100, "--out", tmp_path, *TINY)
     assert ok.returncode == 0, ok.stderr

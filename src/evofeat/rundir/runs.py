@@ -80,6 +80,8 @@ def read_runs(folder: str | os.PathLike[str]) -> list[RunState]:
     """Every run directory directly under `folder`, by env, condition (paper order) and seed; a
     run directory itself is read as the only one."""
     root = Path(folder)
+    if not root.exists():
+        raise EvofeatError(f"{root} does not exist: give an experiment folder or a run directory")
     if not root.is_dir():
         raise EvofeatError(f"{root} is not a folder")
     if (root / "config.toml").is_file():

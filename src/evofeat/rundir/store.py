@@ -160,6 +160,8 @@ class RunStore:
     @classmethod
     def open(cls, path: str | os.PathLike[str]) -> RunStore:
         store = cls(path)
+        if not store.path.exists():  # a typo in the path, not a folder that lost its config.toml
+            raise EvofeatError(f"run directory {store.path} does not exist")
         if not store.config_path.is_file():
             raise EvofeatError(f"{store.path} is not an evofeat run directory (no config.toml)")
         return store

@@ -50,7 +50,9 @@ class Condition:
         """Any case ('sts*' is StS*); `name` gives the canonical spelling, the one stored."""
         canonical = {c.lower(): c for c in CONDITIONS}.get(name.strip().lower())
         if canonical is None:
-            raise ValueError(f"unknown condition {name!r}{did_you_mean(name, CONDITIONS)}: use one of {', '.join(CONDITIONS)}")
+            # the file-name spelling (the StS-star of runs/walker2d-StS-star-s1) points to its condition
+            hint = did_you_mean(name.replace("-star", "*"), CONDITIONS)
+            raise ValueError(f"unknown condition {name!r}{hint}: use one of {', '.join(CONDITIONS)}")
         return cls(canonical.rstrip("*"), canonical.endswith("*"))
 
     @property
@@ -79,12 +81,20 @@ def episode_steps(env_id: str) -> int:
 CONDITIONS = tuple(c for kind in KINDS for c in ((kind,) if kind == "EtE" else (kind, f"{kind}*")))
 
 
-def did_you_mean(name: str, choices: Iterable[str]) -> str:
-    """' (did you mean 'StS*'?)' for the choice closest to a mistyped name, '' when none is close."""
-    choices = list(choices)
+def closest(name: str, choices: Iterable[str]) -> str | None:
+    """The choice closest to a mistyped name, in any case; None when none is close."""
     by_lower = {c.lower(): c for c in choices}
     close = difflib.get_close_matches(name.strip().lower(), list(by_lower), n=1, cutoff=0.6)
-    return f" (did you mean {by_lower[close[0]]!r}?)" if close else ""
+    return by_lower[close[0]] if close else None
+
+
+def did_you_mean(name: str, choices: Iterable[str], shown: Mapping[str, str] | None = None) -> str:
+    """' (did you mean 'StS*'?)' for the choice closest to a mistyped name, '' when none is close;
+    `shown`: how a choice is written, where that is not the text compared."""
+    near = closest(name, choices)
+    if near is None:
+        return ""
+    return f" (did you mean {(shown or {}).get(near, near)!r}?)"
 PRESETS_DIR = Path(__file__).parent / "presets"
 
 
@@ -413,7 +423,24 @@ def resolve_preset_path(name: str | os.PathLike[str]) -> Path:
             return same_name[0]
         if same_name:
             raise EvofeatError(f"{str(name)!r} names several presets, say which: {_preset_names(same_name)}")
-    raise EvofeatError(f"no config file or preset {str(name)!r}: shipped presets are {_preset_names(shipped)}")
+    raise _no_preset(path, shipped)
+
+
+def _no_preset(path: Path, shipped: list[Path]) -> EvofeatError:
+    """The refusal of a name that is neither a file nor a preset: the closest preset, and the
+    names of its group (all 25 on one line would hide it). Names are compared without the
+    'presets/' and '.toml' that all of them share, which would make any two look close."""
+    rel = Path(*path.parts[1:]) if path.parts[:1] == ("presets",) else path
+    typed = str(rel).removesuffix(".toml")
+    shown = {str(p.relative_to(PRESETS_DIR).with_suffix("")): _preset_names([p]) for p in shipped}
+    near = closest(typed, shown)
+    group = PRESETS_DIR.joinpath(*Path(near or rel).parts[:1])
+    if near is not None or (len(rel.parts) > 1 and group.is_dir()):
+        listed = f"{group.relative_to(PRESETS_DIR.parent)}/ has {', '.join(p.stem for p in sorted(group.glob('*.toml')))}"
+    else:
+        groups = sorted({p.parent.name for p in shipped})
+        listed = f"shipped presets are presets/GROUP/NAME.toml, GROUP one of {', '.join(groups)}"
+    return EvofeatError(f"no config file or preset {str(path)!r}{did_you_mean(typed, shown, shown)}: {listed}")
 
 
 def _preset_names(paths: list[Path]) -> str:

@@ -59,6 +59,8 @@ def test_a_typo_gets_the_closest_name():
         ({("run", "condition"): "StX"}, "did you mean 'StS'?"),
         ({("run", "env"): "walker2"}, "did you mean 'walker2d'?"),
         ({("run", "env"): "CartPol-v1"}, "did you mean 'CartPole-v1'?"),
+        ({("run", "condition"): "StS-star"}, "did you mean 'StS\\*'?"),  # as the run folders spell it
+        ({("run", "condition"): "ae-fm-star"}, "did you mean 'AE-FM\\*'?"),
     ):
         with pytest.raises(EvofeatError, match=fragment):
             load_config(None, changes)
@@ -68,6 +70,29 @@ def test_a_typo_gets_the_closest_name():
         setting_key("ess.sigma")
     with pytest.raises(EvofeatError, match="did you mean 'stop_patience'"):
         load_config({"run": {"stop_patiense": 3}})
+
+
+@pytest.mark.parametrize(
+    "name, near, group",
+    [
+        ("presets/quick/walkr2d.toml", "presets/quick/walker2d.toml", "presets/quick/ has halfcheetah, racecar,"),
+        ("paper/halfchetah", "presets/paper/halfcheetah.toml", "presets/paper/ has bipedal-hardcore,"),
+        ("presets/quik/walker2d.toml", "presets/quick/walker2d.toml", "presets/quick/ has"),
+    ],
+)
+def test_a_mistyped_preset_gets_the_closest_preset_and_its_groups_names(name, near, group):
+    with pytest.raises(EvofeatError) as refused:
+        load_config(name)
+    said = str(refused.value)
+    assert f"{name!r} (did you mean {near!r}?)" in said and group in said
+    assert "presets/mujoco" not in said, "the other groups' presets are not listed"
+
+
+def test_a_name_near_no_preset_gets_the_preset_groups():
+    with pytest.raises(EvofeatError) as refused:
+        load_config("no/such/preset.toml")
+    assert "did you mean" not in str(refused.value)
+    assert "shipped presets are presets/GROUP/NAME.toml, GROUP one of authors, experiments, mujoco, paper, quick" in str(refused.value)
 
 
 def test_commands_in_messages_are_those_the_shell_finds(tmp_path, monkeypatch):

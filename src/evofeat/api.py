@@ -24,7 +24,7 @@ from evofeat.messages import command, count
 from evofeat.processes import StdoutGuard
 from evofeat.rollout.pool import WorkersUnavailable
 from evofeat.rundir.records import record
-from evofeat.rundir.runs import RunState, read_run
+from evofeat.rundir.runs import RunState, read_run, read_runs
 from evofeat.rundir.store import METRICS_COLUMNS, RunExists, RunStore, WriteFailed, run_name
 
 if TYPE_CHECKING:  # torch, the trainer and pandas are imported where used: `evofeat --help` answers at once
@@ -327,12 +327,27 @@ def train_with_progress(
         highlight=False,
     )
     console.print(f"run directory: {store.path}  (metrics.csv, best.npz, checkpoint/)", highlight=False)
+    reported = report_folder(store.path)
     console.print(
         f"next: `{command('eval', store.path)}` (fresh episodes), "
         f"`{command('replay', store.path, '--out', store.path / 'replay.gif')}` (an animation), "
-        f"`{command('report', store.path.parent)}` (figures of the runs in {store.path.parent})",
+        f"`{command('report', reported)}` "
+        + (f"(figures of the runs in {reported})" if reported != store.path else "(figures of this run)"),
         highlight=False,
     )
+
+
+def report_folder(run_dir: Path) -> Path:
+    """What the closing line's `report` names: the run's folder with the runs beside it, where
+    `report` takes them together, else the run alone (a folder that also holds runs of other
+    budgets or settings is refused, and a hint must work)."""
+    from evofeat.analysis.report import refuse_mixed
+
+    try:
+        refuse_mixed(run_dir.parent, read_runs(run_dir.parent))
+    except EvofeatError:
+        return run_dir
+    return run_dir.parent
 
 
 def going_on(store: RunStore, trainer: Trainer) -> str:

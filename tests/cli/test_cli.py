@@ -1,5 +1,8 @@
 """The command line as a user meets it: real subprocesses, exit codes, one-line errors."""
 
+import re
+import shlex
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -7,7 +10,7 @@ import pytest
 
 from evofeat.rundir.store import RunStore
 from helpers import TINY_ARGS as TINY
-from helpers import assert_one_line_error, evofeat
+from helpers import assert_one_line_error, evofeat, user_env
 
 
 @pytest.mark.parametrize(
@@ -185,3 +188,15 @@ def test_an_environment_of_your_own_by_module_and_id_on_every_worker(tmp_path):
 def test_help_keeps_the_literal_experiment_table_name():
     shown = evofeat("experiment", "--help")
     assert shown.returncode == 0 and "optional [experiment] grid" in " ".join(shown.stdout.split())  # lines wrap
+
+
+def test_the_report_that_train_names_next_works_beside_runs_of_another_budget(tmp_path):
+    """`report runs` refuses a folder that mixes budgets; the closing line must name one it takes."""
+    for seed, steps in ((1, 300), (2, 600)):
+        done = evofeat("train", "--env", "CartPole-v1", "--seed", seed, "--steps", steps, "--out", tmp_path, *TINY)
+        assert done.returncode == 0, done.stderr
+    hinted = re.search(r"`([^`]* report [^`]*)`", done.stdout.splitlines()[-1]).group(1)
+    reported = subprocess.run(shlex.split(hinted), capture_output=True, text=True, env=user_env(), timeout=300)
+    assert reported.returncode == 0, reported.stderr
+    assert (tmp_path / "CartPole-v1-EtE-s2" / "report" / "report.md").is_file()
+    assert "(figures of this run)" in done.stdout

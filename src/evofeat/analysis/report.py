@@ -138,9 +138,17 @@ class Report:
 REPLICATES_MAY_DIFFER = results_neutral("steps", "seed")
 
 
-def _refuse_mixed_settings(folder: str | os.PathLike[str], runs: list[RunState]) -> None:
+def refuse_mixed(folder: str | os.PathLike[str], runs: list[RunState]) -> None:
     """A condition's runs in one folder are replicates, and its tests count them as such: runs of
-    other settings (another policy.input, say) would be compared as if they were one sample."""
+    other budgets, or other settings (another policy.input, say), would be compared as if they
+    were one sample. An environment's conditions are compared at one budget."""
+    for env in dict.fromkeys(r.config.run.env for r in runs):
+        budgets = sorted({r.config.run.steps for r in runs if r.config.run.env == env})
+        if len(budgets) > 1:
+            raise EvofeatError(
+                f"{folder} mixes budgets for {env} ({', '.join(f'{b:,}' for b in budgets)} steps): "
+                "report them together with --allow-mixed, or report separate folders"
+            )
     first: dict[tuple[str, str], tuple[RunState, dict]] = {}  # each condition's first run, and its settings
     for run in runs:
         key = (run.config.run.env, run.config.run.condition)
@@ -160,15 +168,8 @@ def analyse(folder: str | os.PathLike[str], allow_mixed: bool = False, x: str = 
         raise EvofeatError(f"unknown x axis {x!r}: use one of {', '.join(X_AXES)}")
     runs = read_runs(folder)
     envs = list(dict.fromkeys(r.config.run.env for r in runs))
-    for env in envs:
-        budgets = sorted({r.config.run.steps for r in runs if r.config.run.env == env})
-        if len(budgets) > 1 and not allow_mixed:
-            raise EvofeatError(
-                f"{folder} mixes budgets for {env} ({', '.join(f'{b:,}' for b in budgets)} steps): "
-                "report them together with --allow-mixed, or report separate folders"
-            )
     if not allow_mixed:
-        _refuse_mixed_settings(folder, runs)
+        refuse_mixed(folder, runs)
     finished = [r for r in runs if r.finished]
     if not finished:
         raise EvofeatError(f"{folder} has no finished run yet ({len(runs)} runs; see `evofeat status {folder}`)")

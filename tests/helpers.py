@@ -122,8 +122,8 @@ def as_from_a_terminal() -> None:
 
 def start(*args, cwd=None, env=None):
     """`evofeat ARGS` as a user starts it from a terminal, unbuffered so its output can be read as
-    it comes; `env`: variables to add to the user's."""
-    env = user_env(COLUMNS="200", PYTHONUNBUFFERED="1", **(env or {}))
+    it comes; `env`: variables to add to the user's (COLUMNS too: 200 unless given)."""
+    env = user_env(**{"COLUMNS": "200", "PYTHONUNBUFFERED": "1", **(env or {})})
     return subprocess.Popen(
         [*COMMAND, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd,
         preexec_fn=as_from_a_terminal,

@@ -1,4 +1,7 @@
-"""A tiny environment of a user's own, named on the command line as reach_env:Reach-v0."""
+"""A tiny environment of a user's own, named on the command line as reach_env:Reach-v0 (and
+reach_env:SlowReach-v0, the same but slow to make)."""
+
+import time
 
 import gymnasium
 import numpy as np
@@ -24,3 +27,15 @@ class Reach(gymnasium.Env):
 
 
 gymnasium.register("Reach-v0", entry_point=Reach, max_episode_steps=50)
+
+
+class SlowToMake(Reach):
+    """Reach that takes seconds to make, as an engine loading its scene does: a stop can land
+    while a run is being set up, after its folder is written and before its first checkpoint."""
+
+    def __init__(self):
+        time.sleep(2)
+        super().__init__()
+
+
+gymnasium.register("SlowReach-v0", entry_point=SlowToMake, max_episode_steps=50)

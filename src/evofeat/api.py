@@ -9,7 +9,8 @@ run keys, and `overrides` with "section.key" names, as `--set` takes them.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Union
 
@@ -18,7 +19,7 @@ from rich.console import Console
 from evofeat import messages
 from evofeat.agent import Agent
 from evofeat.config import SAME_RUN_IGNORES, Config, changed_settings, did_you_mean, load_config, setting_key
-from evofeat.console.progress import ExperimentProgress, TrainingProgress
+from evofeat.console.progress import ExperimentProgress, TrainingProgress, run_header
 from evofeat.errors import EvofeatError
 from evofeat.messages import command, count
 from evofeat.processes import StdoutGuard
@@ -157,34 +158,46 @@ def train(
     notebook cell run again goes on where it stopped; or "restart": train it again from zero with
     these settings, replacing what it recorded.
     """
-    from evofeat.features.cache import PretrainedCache
-    from evofeat.training.preflight import check_runnable
-    from evofeat.training.trainer import Trainer
-
     if exist_ok not in (False, "resume", "restart"):
         raise EvofeatError(f"exist_ok must be False, 'resume' or 'restart', got {exist_ok!r}")
     changes = settings(overrides, **run_keys)
     if out is not None:
         changes = {("run", "out"): str(out), **changes}
     resolved = load_config(config, changes).resolved()
-    check_runnable(resolved)
+    path = Path(resolved.run.out) / run_name(resolved)
+    where = consoles(progress)
+    where[0].print(run_header(resolved, path, where[0].width), highlight=False)  # before torch and the environment
+    store: RunStore | None = None
+    trainer: Trainer | None = None
+    with stop_said(where[1], lambda: going_on(store, trainer)):
+        from evofeat.features.cache import PretrainedCache
+        from evofeat.training.preflight import check_runnable
+        from evofeat.training.trainer import Trainer
+
+        check_runnable(resolved)
+        made = _created(path, resolved, exist_ok)
+        if made is not None:
+            store, restart = made
+            cache = PretrainedCache(Path(pretrained)) if pretrained is not None else None
+            with store.lock():
+                if restart:
+                    store.save_config(resolved)
+                    store.clear()
+                record(store.path, "train")
+                trainer = Trainer(resolved, store, cache=cache)
+                train_with_progress(trainer, store, where, cache, callback)
+    return Run(path) if made is not None else _resume_as_called(path, resolved, progress)
+
+
+def _created(path: Path, config: Config, exist_ok: ExistOk) -> tuple[RunStore, bool] | None:
+    """The run directory train writes, and whether it restarts one that exists; None where it
+    exists and exist_ok is "resume"."""
     try:
-        store = RunStore.create(Path(resolved.run.out) / run_name(resolved), resolved)
-        restart = False
+        return RunStore.create(path, config), False
     except RunExists as exists:
         if not exist_ok or exists.held_by is not None:
             raise
-        if exist_ok == "resume":
-            return _resume_as_called(exists.path, resolved, progress)
-        store, restart = RunStore.open(exists.path), True
-    cache = PretrainedCache(Path(pretrained)) if pretrained is not None else None
-    with store.lock():
-        if restart:
-            store.save_config(resolved)
-            store.clear()
-        record(store.path, "train")
-        train_with_progress(Trainer(resolved, store, cache=cache), store, consoles(progress), cache, callback)
-    return Run(store.path)
+        return None if exist_ok == "resume" else (RunStore.open(path), True)
 
 
 def _resume_as_called(path: Path, config: Config, progress: Progress) -> Run:
@@ -217,11 +230,10 @@ def resume(
     checkpoint starts again. A run whose metrics.csv has generations but whose checkpoint is
     missing is refused (starting again would write over them), unless `restart`: then it trains
     again from zero, replacing its metrics, best agent and checkpoint."""
-    from evofeat.training.trainer import Trainer
-
     store = RunStore.open(path)
     out, err = consoles(progress)
-    with store.lock():
+    trainer: Trainer | None = None
+    with store.lock(), stop_said(err, lambda: going_on(store, trainer)):
         if restart:
             store.clear()
         recorded = store.load_config()
@@ -231,6 +243,10 @@ def resume(
         if steps is not None:
             data["run"]["steps"] = steps
         config = load_config(data)
+        out.print(run_header(config, store.path, out.width), highlight=False)  # before torch and the environment
+
+        from evofeat.training.trainer import Trainer
+
         trainer = Trainer(config, store)  # refuses a checkpoint made under other settings
         if steps is not None and steps < trainer.steps:
             raise EvofeatError(
@@ -257,19 +273,14 @@ def train_with_progress(
     cache: PretrainedCache | None = None,
     callback: Callback | None = None,
 ) -> None:
-    """Run to the budget with a progress line. On Ctrl-C, SIGTERM or SIGHUP the last checkpoint
-    stays, a line says how to go on, and the stop is raised again; so is WorkersUnavailable. At
-    the end, lines say what to run next."""
+    """Run to the budget with a progress line (after the caller's run_header). On
+    WorkersUnavailable the last checkpoint stays, a line says how to go on, and it is raised again
+    (a stop is the caller's stop_said). At the end, lines say what to run next."""
     from evofeat.training.budget import budget_notes, update_cap
     from evofeat.training.pretraining import pretraining_key
 
     console, err_console = where
     c = trainer.config
-    console.print(
-        f"run {store.path}  env {c.run.env}  condition {c.run.condition}  seed {c.run.seed}  "
-        f"budget {c.run.steps:,} steps  backend {c.parallel.backend} × {c.parallel.workers}",
-        highlight=False,
-    )
     if trainer.steps == 0:
         for note in budget_notes(c):
             console.print(note, highlight=False)
@@ -299,9 +310,6 @@ def train_with_progress(
                 return callback(run, row) if callback is not None else None
 
             trainer.run(generation_done, progress.phase)
-    except KeyboardInterrupt as stop:
-        err_console.print(messages.stopped(stop, going_on(store, trainer)), highlight=False, markup=False)
-        raise
     except WorkersUnavailable as err:
         err_console.print(
             f"error: {err}; the checkpoint of generation {store.checkpoint_generation()} stays: continue with "
@@ -350,10 +358,27 @@ def report_folder(run_dir: Path) -> Path:
     return run_dir.parent
 
 
-def going_on(store: RunStore, trainer: Trainer) -> str:
-    """Where a stopped run stands and the call that continues it, for the line a stop prints."""
+@contextmanager
+def stop_said(err_console: Console, standing: Callable[[], str]) -> Iterator[None]:
+    """A stop (Ctrl-C, SIGTERM, SIGHUP, a closed stdout) prints one line, why and `standing()`
+    (where the run stands then, and how to go on), and is raised again: from the first line on,
+    also while torch loads and the trainer is built, when the folder may hold no checkpoint yet."""
+    try:
+        yield
+    except KeyboardInterrupt as stop:
+        err_console.print(messages.stopped(stop, standing()), highlight=False, markup=False)
+        raise
+
+
+def going_on(store: RunStore | None, trainer: Trainer | None) -> str:
+    """Where a stopped run stands and the call that continues it, for the line a stop prints;
+    `store` is None before the run directory is made, `trainer` before it is built."""
+    if store is None:
+        return "before its run directory was made; nothing was written"
     if not store.has_checkpoint():
         return f"before the first checkpoint; start it again from the beginning with {messages.resume(store.path)}"
+    if trainer is None:
+        return f"with the checkpoint of generation {store.checkpoint_generation()}; continue with {messages.resume(store.path)}"
     if not trainer.features_ready:
         return f"during pre-training; its random dataset and last whole epoch are checkpointed: go on with {messages.resume(store.path)}"
     return f"after generation {store.checkpoint_generation()}; continue with {messages.resume(store.path)}"

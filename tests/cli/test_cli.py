@@ -3,6 +3,8 @@
 import re
 import shlex
 import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +12,7 @@ import pytest
 
 from evofeat.rundir.store import RunStore
 from helpers import TINY_ARGS as TINY
-from helpers import assert_one_line_error, evofeat, user_env
+from helpers import COMMAND, assert_one_line_error, evofeat, user_env
 
 
 @pytest.mark.parametrize(
@@ -200,3 +202,31 @@ def test_the_report_that_train_names_next_works_beside_runs_of_another_budget(tm
     assert reported.returncode == 0, reported.stderr
     assert (tmp_path / "CartPole-v1-EtE-s2" / "report" / "report.md").is_file()
     assert "(figures of this run)" in done.stdout
+
+
+HEAVY = ("torch", "pybullet", "mujoco")  # what takes seconds to load, after the first line
+
+
+def test_train_says_what_it_will_do_at_once_before_torch_and_the_environments_load(tmp_path):
+    """The first line (folder, env, condition, seed, budget) comes within seconds, fits an
+    80-column terminal, and no heavy module is loaded before it (the import log, -X importtime,
+    shares the pipe with stdout, so its lines come in the order they happen)."""
+    args = ["train", "--env", "walker2d", "--condition", "StS*", "--seed", "3", "--steps", "5000", "--out", "runs"]
+    process = subprocess.Popen(
+        [sys.executable, "-X", "importtime", *COMMAND[1:], *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True, cwd=tmp_path, env=user_env(COLUMNS="80", PYTHONUNBUFFERED="1"),
+    )
+    started = time.monotonic()
+    try:
+        imported = []
+        while (line := process.stdout.readline()).startswith("import time:"):
+            imported.append(line.rsplit("|", 1)[-1].strip())
+        waited = time.monotonic() - started
+        header = [line, process.stdout.readline()]
+    finally:
+        process.kill()
+        process.wait()
+    assert waited < 5, f"the first line took {waited:.1f} s"
+    assert header[0].startswith("run runs/walker2d-StS-star-s3  env walker2d  condition StS*  seed 3"), header
+    assert "budget 5,000 steps" in "".join(header) and all(len(line.rstrip("\n")) <= 80 for line in header), header
+    assert not [name for name in imported if name.split(".")[0] in HEAVY]

@@ -6,6 +6,7 @@ import re
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -102,6 +103,25 @@ def test_sigint_during_pretraining_then_resume_gives_the_uninterrupted_run(tmp_p
     resumed = evofeat("resume", run)
     assert resumed.returncode == 0, resumed.stderr
     np.testing.assert_equal(comparable(run), comparable(tmp_path / "a" / "walker2d-StS-s1"))
+
+
+def test_a_stop_while_the_run_is_set_up_says_what_it_left_and_the_resume_it_names_goes_on(tmp_path):
+    """Ctrl-C after the run folder is written but before training (torch loading, the trainer and
+    its environments being made) once exited 130 in silence, leaving a folder that `train` then
+    refused as existing."""
+    here = Path(__file__).parents[1]  # tests/, where reach_env.py is
+    process = start("train", "--env", "reach_env:SlowReach-v0", "--steps", 300, "--out", tmp_path, *TINY, cwd=here)
+    run = tmp_path / "reach_env_SlowReach-v0-EtE-s1"
+    wait_for(lambda: (run / "config.toml").is_file(), timeout=60)
+    process.send_signal(signal.SIGINT)  # making the environment takes seconds from here
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert not RunStore(run).has_checkpoint()
+    said = re.search(r"interrupted before the first checkpoint; .* `(evofeat resume \S+)`", err)
+    assert said and said.group(1) == f"evofeat resume {run}", err
+    resumed = evofeat(*said.group(1).split()[1:], cwd=here)
+    assert resumed.returncode == 0, resumed.stderr
+    assert RunStore(run).read_metrics()[-1]["steps"] >= 300
 
 
 @pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])

@@ -10,13 +10,17 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 
 from evofeat.console.status import compact_steps, duration
 from evofeat.rundir.runs import ERROR_FILE, RunState
+
+if TYPE_CHECKING:
+    from evofeat.config import Config
 
 
 class Throttle:
@@ -33,6 +37,23 @@ class Throttle:
             self._last = now
             return True
         return False
+
+
+def run_header(config: Config, path: Path, width: int) -> str:
+    """The first line of a run, said before torch loads: its folder, env, condition, seed, budget
+    and workers, in lines of `width` columns (the terminal's) that break between fields."""
+    c = config
+    fields = [
+        f"run {path}", f"env {c.run.env}", f"condition {c.run.condition}", f"seed {c.run.seed}",
+        f"budget {c.run.steps:,} steps", f"backend {c.parallel.backend} × {c.parallel.workers}",
+    ]
+    lines = [fields[0]]
+    for field in fields[1:]:
+        if len(lines[-1]) + 2 + len(field) <= width:
+            lines[-1] += "  " + field
+        else:
+            lines.append("    " + field)
+    return "\n".join(lines)
 
 
 BAR_WIDTH = 10  # the terminal's bar beside the training line

@@ -297,7 +297,7 @@ def train_with_progress(
         f = c.features
         done = trainer.pretrained_epochs
         if done is None:
-            doing = f"collecting {f.random_episodes:,} random-action episodes, then pre-training for {f.pretrain_epochs} epochs"
+            doing = f"collecting {f.random_episodes:,} random-action episodes, then pre-training for {count(f.pretrain_epochs, 'epoch')}"
         else:
             doing = f"pre-training from epoch {done} of {f.pretrain_epochs}, on the random-action episodes of the checkpoint"
         console.print(f"{c.run.condition}: {doing}{update_cap(f)}", highlight=False)

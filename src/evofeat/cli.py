@@ -103,14 +103,17 @@ def envs() -> None:
 
     from evofeat.envs import ENVIRONMENTS
 
-    table = Table("name", "gymnasium id", "obs", "act", "steps", "[env] reward", box=box.SIMPLE)
+    table = Table(box=box.SIMPLE, pad_edge=False, padding=(0, 1, 0, 0))
+    for header in ("name", "gymnasium id", "obs", "act", "steps"):  # whole: in 80 columns the reward wraps instead
+        table.add_column(header, no_wrap=True)
+    table.add_column("reward")
     for info in ENVIRONMENTS.values():
-        # [env] reward: the default first, the other modes in brackets; "-" when the env has no such keyword
         reward = f"{info.rewards[0]} ({', '.join(info.rewards[1:])})" if info.rewards else "-"
         if info.missing_dependency:
             reward += f"; needs {info.missing_dependency}"
         table.add_row(info.short_name, info.env_id, str(info.obs_dim), str(info.act_dim), str(info.max_episode_steps), reward)
     console.print(table)
+    console.print("reward: the modes of --set env.reward=MODE, default first; -: one reward only", highlight=False)
 
 
 @app.command()

@@ -154,6 +154,21 @@ def test_the_progress_line_fits_80_columns_with_its_eta_and_logs_print_it_too():
     assert len(lines) == 2 and all("ETA" in line and "mse 0.1234" in line for line in lines)
 
 
+def test_a_finished_phase_on_a_terminal_is_one_plain_line_without_its_bar():
+    out = io.StringIO()
+    terminal = Console(file=out, width=100, force_terminal=True)
+    with TrainingProgress(terminal, 1000, 0) as shown:
+        shown.phase("dataset", "random-action episodes 5/20", 5, 20)
+        shown.phase("dataset", "random-action episodes 20/20", 20, 20)
+        shown.phase("pretraining", "pre-training epoch 3/3", 3, 3)
+        shown({**ROW, "generation": 1, "steps": 400})
+    lines = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "\n", out.getvalue()).splitlines()  # each frame's lines
+    for done in ("random-action episodes 20/20", "pre-training epoch 3/3"):
+        assert any(line.strip() == done for line in lines), done
+        assert not [line for line in lines if done in line and "━" in line], "a finished phase keeps no bar"
+    assert len(shown._progress.tasks) == 1  # the generation line alone stays live
+
+
 @pytest.mark.slow
 def test_every_command_help_has_examples():
     for command in ("train", "resume", "eval", "experiment", "report", "plan"):

@@ -286,6 +286,32 @@ def test_the_eta_is_the_cost_of_whole_generations(monkeypatch):
     assert f"250 steps/s  ETA {time.strftime('%H:%M:%S', time.gmtime((100_000 - steps) / 250))}" in log.getvalue().splitlines()[-1]
 
 
+def test_one_pre_training_epoch_is_said_in_the_singular(tmp_path):
+    log = io.StringIO()
+    settings = {"features.random_episodes": 10, "features.pretrain_epochs": 1, "features.hidden": 8, "eval.max_steps": 40,
+                "es.sample_size": 3, "eval.post_episodes": 2}
+    evofeat.train(None, out=tmp_path, condition="StS", steps=200, backend="serial", overrides=settings,
+                  progress=Console(file=log, width=200))
+    assert "collecting 10 random-action episodes, then pre-training for 1 epoch\n" in log.getvalue(), log.getvalue()
+
+
+def test_no_rate_is_shown_over_less_than_a_second(monkeypatch):
+    """Pendulum: generations of 0.05 s once read 53,037 steps/s; under a second of wall time the
+    line shows '–' and no time left, and fast generations are measured together until they span one."""
+    clock = Clock()
+    monkeypatch.setattr(progress_module.time, "perf_counter", clock)
+    log = io.StringIO()
+    shown = TrainingProgress(Console(file=log, width=200), 100_000, 0, log_every_s=0.0)
+    for generation in range(1, 31):
+        clock.now += 0.05
+        shown(_row(generation, 200 * generation, 200 * generation))
+        last = log.getvalue().splitlines()[-1]
+        if generation <= 20:
+            assert "  – steps/s  ETA ?" in last, last
+        else:  # 20 generations of 200 steps in 1 s: 4,000 steps/s, though the window is 10 generations
+            assert " 4,000 steps/s  ETA " in last, last
+
+
 def test_the_experiment_line_fits_the_terminal(tmp_path):
     runs = [RunState(tmp_path / f"s{seed}", load_config(None, {("run", "seed"): seed}), [], None) for seed in (1, 2)]
     terminal = Console(file=io.StringIO(), width=100, force_terminal=True)

@@ -103,6 +103,17 @@ def test_envs_lists_the_paper_walkers():
     assert all(row[-2:] == ["standard", "(es)"] for row in mujoco) and len(mujoco) == 5
 
 
+def test_envs_in_80_columns_shows_every_id_whole_and_says_what_the_reward_column_is():
+    from evofeat.envs import ENVIRONMENTS
+
+    result = evofeat("envs", env={"COLUMNS": "80"})
+    assert result.returncode == 0, result.stderr
+    assert all(len(line) <= 80 for line in result.stdout.splitlines())
+    shown = {line.split()[1] for line in result.stdout.splitlines() if line.split()[:1] and line.split()[0] in ENVIRONMENTS}
+    assert shown == {info.env_id for info in ENVIRONMENTS.values()}
+    assert "reward: the modes of --set env.reward=MODE, default first; -: one reward only" in result.stdout
+
+
 def test_a_mujoco_task_trains_from_the_command_line_with_the_es_reward(tmp_path):
     result = evofeat("train", "presets/quick/walker2d-mujoco.toml", "--steps", "600", "--set", "env.reward=es", *TINY, "--out", tmp_path)
     assert result.returncode == 0, result.stderr

@@ -58,6 +58,7 @@ def run_header(config: Config, path: Path, width: int) -> str:
 
 BAR_WIDTH = 10  # the terminal's bar beside the training line
 RATE_WINDOW = 10  # the training line's steps/s: over this process's last generations, up to this many
+MIN_RATE_S = 1.0  # ... but over at least this much wall time: a Pendulum generation of 0.05 s read 53,037 steps/s
 
 
 class TrainingProgress:
@@ -69,7 +70,9 @@ class TrainingProgress:
     cost of whole generations (episodes and the extractor's training in * conditions) over this
     process's last RATE_WINDOW of them; before the second, that of the first alone, from the end of
     the phases before it. So neither the random dataset and pre-training (fast steps, then none) nor
-    the slow start of a long run's early generations skew them for long.
+    the slow start of a long run's early generations skew them for long. Generations that take
+    less than MIN_RATE_S together are measured with the ones before them, and until there is that
+    much wall time to measure the line shows no rate ('–') and no time left.
     """
 
     def __init__(self, console: Console, budget: int, steps_done: int, log_every_s: float = 5.0) -> None:
@@ -77,9 +80,9 @@ class TrainingProgress:
         self.budget = budget
         self._log = Throttle(log_every_s)
         self._start = (time.perf_counter(), steps_done)  # moved to the end of each phase before evolution
-        self._marks: deque[tuple[float, int]] = deque(maxlen=RATE_WINDOW + 1)  # (time, steps) at generations
+        self._marks: deque[tuple[float, int]] = deque(maxlen=10_000)  # (time, steps) at generations
         self._progress: Progress | None = None
-        self._phases: dict[str, Any] = {}  # phase name -> its bar
+        self._phases: dict[str, Any] = {}  # phase name -> its bar (None once the phase is done)
         self._phase_start: dict[str, float] = {}
         if console.is_terminal:
             self._progress = Progress(
@@ -91,15 +94,20 @@ class TrainingProgress:
             self._task = self._progress.add_task(self._describe(None), total=budget, completed=steps_done)
 
     def _rate(self, row: dict[str, Any]) -> float:
-        """Steps per second of this process's recent generations (see the class docstring)."""
+        """Steps per second of this process's recent generations (see the class docstring); nan
+        over less than MIN_RATE_S."""
         if len(self._marks) >= 2:
-            (since, done), (now, steps) = self._marks[0], self._marks[-1]
+            now, steps = self._marks[-1]
+            first = max(len(self._marks) - 1 - RATE_WINDOW, 0)
+            while first > 0 and now - self._marks[first][0] < MIN_RATE_S:
+                first -= 1
+            since, done = self._marks[first]
         else:
             since, done = self._start
             now, steps = time.perf_counter(), int(row["steps"])
             if int(row["generation"]) == 1:  # the steps of generation 1 alone, not the random dataset's
                 done, steps = 0, int(row["steps_es"] + row["steps_post"])
-        return (steps - done) / (now - since) if now > since and steps > done else 0.0
+        return (steps - done) / (now - since) if now - since >= MIN_RATE_S and steps > done else math.nan
 
     def _describe(self, row: dict[str, Any] | None) -> str:
         if row is None:
@@ -107,9 +115,10 @@ class TrainingProgress:
         steps = int(row["steps"])
         rate = self._rate(row)
         left = max(self.budget - steps, 0) / rate if rate > 0 else math.inf
+        speed = "–" if math.isnan(rate) else f"{rate:,.0f}"
         line = (
             f"gen {int(row['generation'])}  {compact_steps(steps)}/{compact_steps(self.budget)}  "
-            f"best {row['best_post_fitness']:.1f}  {rate:,.0f} steps/s  ETA {duration(left)}"
+            f"best {row['best_post_fitness']:.1f}  {speed} steps/s  ETA {duration(left)}"
         )
         mse = row.get("feature_mse_policy", math.nan)
         extras = [f"gen-post {row['gen_post_fitness']:.1f}"]
@@ -123,11 +132,19 @@ class TrainingProgress:
 
     def phase(self, name: str, text: str, done: int, total: int) -> None:
         """A phase before the first generation (Trainer.run's on_phase): a bar of its own on a
-        terminal, a plain line with the time left every few seconds in a log."""
+        terminal, which becomes one plain line above the live ones when the phase is done; a plain
+        line with the time left every few seconds in a log."""
         self._start = (time.perf_counter(), self._start[1])  # the first generation begins after it
         if self._progress is not None:
+            if name in self._phases and self._phases[name] is None:  # done, and said so
+                return
             if name not in self._phases:
                 self._phases[name] = self._progress.add_task(text, total=total)
+            if done >= total:
+                self._progress.remove_task(self._phases[name])
+                self._phases[name] = None
+                self._progress.console.print(text, highlight=False)
+                return
             self._progress.update(self._phases[name], description=text, completed=done, total=total)
             return
         started = self._phase_start.setdefault(name, time.perf_counter())

@@ -80,7 +80,8 @@ class TrainingProgress:
         self.budget = budget
         self._log = Throttle(log_every_s)
         self._start = (time.perf_counter(), steps_done)  # moved to the end of each phase before evolution
-        self._marks: deque[tuple[float, int]] = deque(maxlen=10_000)  # (time, steps) at generations
+        # (time, steps) at generations: beyond RATE_WINDOW, as many as fast ones need to span MIN_RATE_S
+        self._marks: deque[tuple[float, int]] = deque(maxlen=10_000)
         self._progress: Progress | None = None
         self._phases: dict[str, Any] = {}  # phase name -> its bar (None once the phase is done)
         self._phase_start: dict[str, float] = {}

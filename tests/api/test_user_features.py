@@ -59,6 +59,8 @@ def test_a_typo_gets_the_closest_name():
         ({("run", "condition"): "StX"}, "did you mean 'StS'?"),
         ({("run", "env"): "walker2"}, "did you mean 'walker2d'?"),
         ({("run", "env"): "CartPol-v1"}, "did you mean 'CartPole-v1'?"),
+        ({("run", "condition"): "StS-star"}, "did you mean 'StS\\*'?"),  # as the run folders spell it
+        ({("run", "condition"): "ae-fm-star"}, "did you mean 'AE-FM\\*'?"),
     ):
         with pytest.raises(EvofeatError, match=fragment):
             load_config(None, changes)
@@ -68,6 +70,29 @@ def test_a_typo_gets_the_closest_name():
         setting_key("ess.sigma")
     with pytest.raises(EvofeatError, match="did you mean 'stop_patience'"):
         load_config({"run": {"stop_patiense": 3}})
+
+
+@pytest.mark.parametrize(
+    "name, near, group",
+    [
+        ("presets/quick/walkr2d.toml", "presets/quick/walker2d.toml", "presets/quick/ has halfcheetah, racecar,"),
+        ("paper/halfchetah", "presets/paper/halfcheetah.toml", "presets/paper/ has bipedal-hardcore,"),
+        ("presets/quik/walker2d.toml", "presets/quick/walker2d.toml", "presets/quick/ has"),
+    ],
+)
+def test_a_mistyped_preset_gets_the_closest_preset_and_its_groups_names(name, near, group):
+    with pytest.raises(EvofeatError) as refused:
+        load_config(name)
+    said = str(refused.value)
+    assert f"{name!r} (did you mean {near!r}?)" in said and group in said
+    assert "presets/mujoco" not in said, "the other groups' presets are not listed"
+
+
+def test_a_name_near_no_preset_gets_the_preset_groups():
+    with pytest.raises(EvofeatError) as refused:
+        load_config("no/such/preset.toml")
+    assert "did you mean" not in str(refused.value)
+    assert "shipped presets are presets/GROUP/NAME.toml, GROUP one of authors, experiments, mujoco, paper, quick" in str(refused.value)
 
 
 def test_commands_in_messages_are_those_the_shell_finds(tmp_path, monkeypatch):
@@ -259,6 +284,32 @@ def test_the_eta_is_the_cost_of_whole_generations(monkeypatch):
         steps += 2500
         shown(_row(generation, steps, 1000 * generation))
     assert f"250 steps/s  ETA {time.strftime('%H:%M:%S', time.gmtime((100_000 - steps) / 250))}" in log.getvalue().splitlines()[-1]
+
+
+def test_one_pre_training_epoch_is_said_in_the_singular(tmp_path):
+    log = io.StringIO()
+    settings = {"features.random_episodes": 10, "features.pretrain_epochs": 1, "features.hidden": 8, "eval.max_steps": 40,
+                "es.sample_size": 3, "eval.post_episodes": 2}
+    evofeat.train(None, out=tmp_path, condition="StS", steps=200, backend="serial", overrides=settings,
+                  progress=Console(file=log, width=200))
+    assert "collecting 10 random-action episodes, then pre-training for 1 epoch\n" in log.getvalue(), log.getvalue()
+
+
+def test_no_rate_is_shown_over_less_than_a_second(monkeypatch):
+    """Pendulum: generations of 0.05 s once read 53,037 steps/s; under a second of wall time the
+    line shows '–' and no time left, and fast generations are measured together until they span one."""
+    clock = Clock()
+    monkeypatch.setattr(progress_module.time, "perf_counter", clock)
+    log = io.StringIO()
+    shown = TrainingProgress(Console(file=log, width=200), 100_000, 0, log_every_s=0.0)
+    for generation in range(1, 31):
+        clock.now += 0.05
+        shown(_row(generation, 200 * generation, 200 * generation))
+        last = log.getvalue().splitlines()[-1]
+        if generation <= 20:
+            assert "  – steps/s  ETA ?" in last, last
+        else:  # 20 generations of 200 steps in 1 s: 4,000 steps/s, though the window is 10 generations
+            assert " 4,000 steps/s  ETA " in last, last
 
 
 def test_the_experiment_line_fits_the_terminal(tmp_path):

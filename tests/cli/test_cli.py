@@ -1,5 +1,10 @@
 """The command line as a user meets it: real subprocesses, exit codes, one-line errors."""
 
+import re
+import shlex
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -7,7 +12,7 @@ import pytest
 
 from evofeat.rundir.store import RunStore
 from helpers import TINY_ARGS as TINY
-from helpers import assert_one_line_error, evofeat
+from helpers import COMMAND, assert_one_line_error, evofeat, user_env
 
 
 @pytest.mark.parametrize(
@@ -23,7 +28,9 @@ from helpers import assert_one_line_error, evofeat
         (["--set", "es.strategy=snes", "--set", "es.weight_decay=0.1"], ["es.weight_decay", '"snes" takes', "center_lr"]),
         (["--set", "nosuch.key=1"], ["'nosuch'", "policy"]),
         (["--set", "justtext"], ["section.key=value"]),
-        (["no/such/preset.toml"], ["no/such/preset.toml", "presets/quick/walker2d.toml"]),
+        (["no/such/preset.toml"], ["no/such/preset.toml", "presets/GROUP/NAME.toml"]),
+        (["presets/quick/walkr2d.toml"], ["did you mean 'presets/quick/walker2d.toml'?"]),
+        (["--condition", "StS-star"], ["did you mean 'StS*'?"]),
         (["--set", "env.reward=es"], ["env.reward", "walker2d-mujoco", "not to 'walker2d'"]),
         (["--env", "hopper-mujoco", "--set", "env.reward=alive"], ["env.reward", "'standard'", "'alive'"]),
     ],
@@ -63,9 +70,17 @@ def test_train_resume_eval_and_protection_of_existing_runs(tmp_path):
     assert "mean return" in evaluated.stdout and evaluated.stdout.count("episode ") == 3
 
 
+@pytest.mark.parametrize("command", ["resume", "eval", "replay", "status", "report"])
+def test_a_path_that_does_not_exist_is_called_so_not_an_empty_folder(tmp_path, command):
+    missing = tmp_path / "no" / "such" / "dir"
+    refused = evofeat(command, missing)
+    assert_one_line_error(refused, f"{missing} does not exist")
+    assert "config.toml" not in refused.stderr
+
+
 def test_resume_and_eval_refuse_missing_or_corrupt_runs(tmp_path):
-    assert_one_line_error(evofeat("resume", tmp_path / "missing"), "missing", "not an evofeat run")
-    assert_one_line_error(evofeat("eval", tmp_path / "missing"), "not an evofeat run")
+    (tmp_path / "empty").mkdir()
+    assert_one_line_error(evofeat("resume", tmp_path / "empty"), "empty", "not an evofeat run directory (no config.toml)")
 
     ok = evofeat("train", "--steps", 100, "--out", tmp_path, *TINY)
     assert ok.returncode == 0, ok.stderr
@@ -86,6 +101,17 @@ def test_envs_lists_the_paper_walkers():
     mujoco = [line.split() for line in result.stdout.splitlines() if "-mujoco" in line]
     assert [row[:2] for row in mujoco[:2]] == [["walker2d-mujoco", "evofeat/Walker2d-v5"], ["halfcheetah-mujoco", "evofeat/HalfCheetah-v5"]]
     assert all(row[-2:] == ["standard", "(es)"] for row in mujoco) and len(mujoco) == 5
+
+
+def test_envs_in_80_columns_shows_every_id_whole_and_says_what_the_reward_column_is():
+    from evofeat.envs import ENVIRONMENTS
+
+    result = evofeat("envs", env={"COLUMNS": "80"})
+    assert result.returncode == 0, result.stderr
+    assert all(len(line) <= 80 for line in result.stdout.splitlines())
+    shown = {line.split()[1] for line in result.stdout.splitlines() if line.split()[:1] and line.split()[0] in ENVIRONMENTS}
+    assert shown == {info.env_id for info in ENVIRONMENTS.values()}
+    assert "reward: the modes of --set env.reward=MODE, default first; -: one reward only" in result.stdout
 
 
 def test_a_mujoco_task_trains_from_the_command_line_with_the_es_reward(tmp_path):
@@ -175,3 +201,43 @@ def test_an_environment_of_your_own_by_module_and_id_on_every_worker(tmp_path):
 def test_help_keeps_the_literal_experiment_table_name():
     shown = evofeat("experiment", "--help")
     assert shown.returncode == 0 and "optional [experiment] grid" in " ".join(shown.stdout.split())  # lines wrap
+
+
+def test_the_report_that_train_names_next_works_beside_runs_of_another_budget(tmp_path):
+    """`report runs` refuses a folder that mixes budgets; the closing line must name one it takes."""
+    for seed, steps in ((1, 300), (2, 600)):
+        done = evofeat("train", "--env", "CartPole-v1", "--seed", seed, "--steps", steps, "--out", tmp_path, *TINY)
+        assert done.returncode == 0, done.stderr
+    hinted = re.search(r"`([^`]* report [^`]*)`", done.stdout.splitlines()[-1]).group(1)
+    reported = subprocess.run(shlex.split(hinted), capture_output=True, text=True, env=user_env(), timeout=300)
+    assert reported.returncode == 0, reported.stderr
+    assert (tmp_path / "CartPole-v1-EtE-s2" / "report" / "report.md").is_file()
+    assert "(figures of this run)" in done.stdout
+
+
+HEAVY = ("torch", "pybullet", "mujoco")  # what takes seconds to load, after the first line
+
+
+def test_train_says_what_it_will_do_at_once_before_torch_and_the_environments_load(tmp_path):
+    """The first line (folder, env, condition, seed, budget) comes within seconds, fits an
+    80-column terminal, and no heavy module is loaded before it (the import log, -X importtime,
+    shares the pipe with stdout, so its lines come in the order they happen)."""
+    args = ["train", "--env", "walker2d", "--condition", "StS*", "--seed", "3", "--steps", "5000", "--out", "runs"]
+    process = subprocess.Popen(
+        [sys.executable, "-X", "importtime", *COMMAND[1:], *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True, cwd=tmp_path, env=user_env(COLUMNS="80", PYTHONUNBUFFERED="1"),
+    )
+    started = time.monotonic()
+    try:
+        imported = []
+        while (line := process.stdout.readline()).startswith("import time:"):
+            imported.append(line.rsplit("|", 1)[-1].strip())
+        waited = time.monotonic() - started
+        header = [line, process.stdout.readline()]
+    finally:
+        process.kill()
+        process.wait()
+    assert waited < 5, f"the first line took {waited:.1f} s"
+    assert header[0].startswith("run runs/walker2d-StS-star-s3  env walker2d  condition StS*  seed 3"), header
+    assert "budget 5,000 steps" in "".join(header) and all(len(line.rstrip("\n")) <= 80 for line in header), header
+    assert not [name for name in imported if name.split(".")[0] in HEAVY]

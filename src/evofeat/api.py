@@ -211,7 +211,7 @@ def _resume_as_called(path: Path, config: Config, progress: Progress) -> Run:
         )
     p = config.parallel
     steps = config.run.steps if config.run.steps > made.run.steps else None
-    return resume(path, steps, progress=progress, workers=p.workers, backend=p.backend, ray_address=p.ray_address)
+    return _resume(path, steps, progress, p.workers, p.backend, p.ray_address, None, False, header=False)
 
 
 def resume(
@@ -230,6 +230,14 @@ def resume(
     checkpoint starts again. A run whose metrics.csv has generations but whose checkpoint is
     missing is refused (starting again would write over them), unless `restart`: then it trains
     again from zero, replacing its metrics, best agent and checkpoint."""
+    return _resume(path, steps, progress, workers, backend, ray_address, callback, restart, header=True)
+
+
+def _resume(
+    path: str | os.PathLike[str], steps: int | None, progress: Progress, workers: int | None, backend: str | None,
+    ray_address: str | None, callback: Callback | None, restart: bool, header: bool,
+) -> Run:
+    """resume; `header` False where train(exist_ok="resume") has printed the run's first line."""
     store = RunStore.open(path)
     out, err = consoles(progress)
     trainer: Trainer | None = None
@@ -243,7 +251,8 @@ def resume(
         if steps is not None:
             data["run"]["steps"] = steps
         config = load_config(data)
-        out.print(run_header(config, store.path, out.width), highlight=False)  # before torch and the environment
+        if header:
+            out.print(run_header(config, store.path, out.width), highlight=False)  # before torch and the environment
 
         from evofeat.training.trainer import Trainer
 

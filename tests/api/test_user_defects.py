@@ -177,8 +177,10 @@ def test_training_into_an_existing_run_from_python_names_python_and_exist_ok_res
     message = str(exists.value)
     assert f"evofeat.resume({str(first.path)!r})" in message and "out=" in message and "exist_ok='resume'" in message
     assert "--out" not in message and "`evofeat" not in message
-    again = api_train(tmp_path, steps=700, exist_ok="resume")  # the cell run again: nothing to do
-    np.testing.assert_equal(comparable(again.path), comparable(first.path))
+    said = quiet()
+    again = evofeat.train(out=tmp_path, steps=700, condition="EtE", overrides=TINY_API, progress=said, exist_ok="resume")
+    np.testing.assert_equal(comparable(again.path), comparable(first.path))  # the cell run again: nothing to do
+    assert said.file.getvalue().count(f"run {again.path}") == 1  # one first line, train's, not resume's too
     further = api_train(tmp_path, steps=1500, exist_ok="resume")  # a larger budget goes on
     np.testing.assert_equal(comparable(further.path), comparable(api_train(tmp_path / "b", steps=1500).path))
     with pytest.raises(EvofeatError, match="policy.hidden"):

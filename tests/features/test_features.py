@@ -105,11 +105,12 @@ def jumping_sensor_buffers(seed=0):
 
 @pytest.mark.parametrize("kind", ["AE", "AE-FM", "StS", "FStS"])
 def test_a_sensor_constant_in_random_data_cannot_blow_up_the_loss(kind):
-    """Schema 3's bound: the jump standardises to 314 unbounded, and to 5 clipped, so the error
-    on the policy's data and the loss of training on it stay within a few units."""
+    """Schema 3's bound: the jump standardises to 314 unbounded, and to the bound clipped, so the
+    error on the policy's data and the loss of training on it stay near bound² × 2/3 of the rows /
+    6 sensors, the jumped sensor's share."""
     random_buffer, policy_buffer = jumping_sensor_buffers()
     errors, losses = {}, {}
-    for clip in (math.inf, 5.0):
+    for clip in (math.inf, 5.0, 10.0):
         ex = EXTRACTORS[kind](OBS, ACT, ExtractorSettings.of(FeaturesSection(hidden=16, standardize_clip=clip)), seed=0)
         ex.set_standardization(random_buffer.all_observations())
         assert ex.obs_std[0] == pytest.approx(STD_FLOOR)
@@ -119,7 +120,8 @@ def test_a_sensor_constant_in_random_data_cannot_blow_up_the_loss(kind):
         ex.fit(policy_buffer, 1, None, np.random.default_rng(1), on_epoch=lambda epoch, updates, loss: seen.append(loss))
         losses[clip] = seen[0]
     assert errors[math.inf] > 1000 and losses[math.inf] > 1000  # about 314² / 6 sensors in two rows of three
-    assert errors[5.0] < 10 and losses[5.0] < 10  # at most (5 + |prediction|)² over 6 sensors
+    for clip in (5.0, 10.0):  # measured 5.0-5.9 and 17-20 (against 10,200-11,300 unbounded)
+        assert errors[clip] < clip**2 / 4 and losses[clip] < clip**2 / 4
 
 
 def test_kernel_rows_do_not_depend_on_the_batch():

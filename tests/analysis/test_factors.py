@@ -30,7 +30,7 @@ def test_the_sentence_names_the_factor_whose_tests_differ():
     by_extractor = {("EtE", RUNNING): LOW, ("StS*", RUNNING): HIGH, ("EtE", RAW5): LOW + 0.5, ("StS*", RAW5): HIGH + 0.5}
     assert which_factor(one_factor_tests(by_extractor)).startswith("The extractor carries the difference")
     assert which_factor(one_factor_tests({("EtE", RUNNING): LOW, ("StS*", RAW5): HIGH})) == (
-        "No two cells with runs differ in one factor alone yet."
+        "No two cells of 2 runs or more differ in one factor alone yet."
     )
 
 

@@ -97,7 +97,7 @@ def which_factor(tests: list[OneFactor]) -> str:
     """One sentence: the factor whose one-factor tests differ at p < ALPHA, among those that can."""
     tests = [t for t in tests if t.factor != "both"]
     if not tests:
-        return "No two cells with runs differ in one factor alone yet."
+        return "No two cells of 2 runs or more differ in one factor alone yet."
     differ = {factor: [t for t in tests if t.factor == factor and t.test.p < ALPHA] for factor in ("extractor", "input")}
     untestable = [t.label for t in tests if not t.can_pass]
     caveat = f" ({', '.join(untestable)}: too few runs to reach p < {ALPHA:g})" if untestable else ""

@@ -211,7 +211,10 @@ def _resume_as_called(path: Path, config: Config, progress: Progress) -> Run:
         )
     p = config.parallel
     steps = config.run.steps if config.run.steps > made.run.steps else None
-    return _resume(path, steps, progress, p.workers, p.backend, p.ray_address, None, False, header=False)
+    return _resume(
+        path, steps, progress=progress, workers=p.workers, backend=p.backend, ray_address=p.ray_address, callback=None,
+        restart=False, header=False,
+    )
 
 
 def resume(
@@ -230,11 +233,14 @@ def resume(
     checkpoint starts again. A run whose metrics.csv has generations but whose checkpoint is
     missing is refused (starting again would write over them), unless `restart`: then it trains
     again from zero, replacing its metrics, best agent and checkpoint."""
-    return _resume(path, steps, progress, workers, backend, ray_address, callback, restart, header=True)
+    return _resume(
+        path, steps, progress=progress, workers=workers, backend=backend, ray_address=ray_address, callback=callback,
+        restart=restart, header=True,
+    )
 
 
 def _resume(
-    path: str | os.PathLike[str], steps: int | None, progress: Progress, workers: int | None, backend: str | None,
+    path: str | os.PathLike[str], steps: int | None, *, progress: Progress, workers: int | None, backend: str | None,
     ray_address: str | None, callback: Callback | None, restart: bool, header: bool,
 ) -> Run:
     """resume; `header` False where train(exist_ok="resume") has printed the run's first line."""

@@ -11,7 +11,12 @@ set -euo pipefail
 # With the kernel's autogroups (sched_autogroup_enabled), a background session shares the CPU
 # with others as a whole, whatever its nice: lower the session's own weight too.
 echo 19 > /proc/self/autogroup 2>/dev/null || true
-out=${1:?usage: run.sh OUT}
+out=${1:?usage: run.sh OUT [FROM]}
+# FROM, a section number below, skips the sections before it: finished runs are skipped anyway, but
+# loading evofeat for each of a hundred finished experiments takes a quarter of an hour on a loaded
+# machine
+from=${2:-1}
+section() { [ "$1" -ge "$from" ]; }
 here=$(cd "$(dirname "$0")" && pwd)
 evofeat=${EVOFEAT:-$here/../../.venv/bin/evofeat}
 grid() {  # folder, then the experiment's arguments
@@ -34,10 +39,10 @@ buffer() {
   grid treatments/buffer presets/reproduction/walker2d-treatments.toml --seeds "$1" \
     --set policy.input=buffer --set policy.input_scale=1
 }
-for treatment in raw5 running raw buffer; do
+section 1 && for treatment in raw5 running raw buffer; do
   for seed in 1 2 3 4 5; do "$treatment" "$seed"; done
 done
-for treatment in raw5 running raw; do
+section 1 && for treatment in raw5 running raw; do
   for seed in 6 7 8 9 10; do "$treatment" "$seed"; done
 done
 # 2. the main grid on the treatment the first selected (docs/reproduction.md): the authors' raw × 5
@@ -62,15 +67,15 @@ ete() {  # folder, env, steps, seeds: two EtE runs side by side
 }
 #    Seeds 1-5 of the three conditions first (EtE two at a time, so 5 with 6), then 6-10: a grid cut
 #    short still compares EtE, StS and StS* on the same seeds.
-for seed in 1 2 3 4 5; do main "$seed"; done
-for seeds in 1,2 3,4 5,6; do ete walker2d-main walker2d 2000000 "$seeds"; done
-for seed in 6 7 8 9 10; do main "$seed"; done
-for seeds in 7,8 9,10; do ete walker2d-main walker2d 2000000 "$seeds"; done
+section 2 && for seed in 1 2 3 4 5; do main "$seed"; done
+section 2 && for seeds in 1,2 3,4 5,6; do ete walker2d-main walker2d 2000000 "$seeds"; done
+section 2 && for seed in 6 7 8 9 10; do main "$seed"; done
+section 2 && for seeds in 7,8 9,10; do ete walker2d-main walker2d 2000000 "$seeds"; done
 # buffer's seeds 6-10 after the main grid: the treatment was chosen without them, and buffer is the
 # slowest (docs/reproduction.md)
-for seed in 6 7 8 9 10; do buffer "$seed"; done
+section 2 && for seed in 6 7 8 9 10; do buffer "$seed"; done
 # 3. the extractor pairs, frozen against *, 5 seeds × 600,000 steps
-for pair in AE AE-FM FStS; do
+section 3 && for pair in AE AE-FM FStS; do
   for seed in 1 2 3 4 5; do
     authors walker2d-pairs walker2d --conditions "$pair,$pair*" --set run.steps=600000 --seeds "$seed"
   done
@@ -78,7 +83,7 @@ done
 # 4. the other environments, EtE against StS*, 5 seeds × 10^6 steps, bipedal-hardcore last (the
 #    issue's "if time allows": at 10^6 steps, about 50 generations of its 5-episode evaluations)
 #    (EtE and StS* of a seed side by side: two experiments share a folder through the run locks)
-for env in halfcheetah racecar bipedal-hardcore; do
+section 4 && for env in halfcheetah racecar bipedal-hardcore; do
   for seed in 1 2 3 4 5; do
     PARALLEL=1 authors "$env" "$env" --conditions "StS*" --set run.steps=1000000 --seeds "$seed" & sts=$!
     PARALLEL=1 ete "$env" "$env" 1000000 "$seed" & ete=$!
@@ -88,12 +93,12 @@ done
 # 5. the racecar's input check (docs/reproduction.md#racecar): StS* on EtE's input treatment,
 #    running statistics, so that StS* against EtE changes the extractor alone. Seeds 1-3 ran here
 #    (session 14); seeds 4-5 run in section 7, beside the racecar's EtE on raw × 5
-authors racecar-running racecar --conditions "StS*" --set run.steps=1000000 --seeds 1,2,3 \
+section 5 && authors racecar-running racecar --conditions "StS*" --set run.steps=1000000 --seeds 1,2,3 \
   --set policy.input=running --set policy.input_scale=1
 # 6. issue 44's first part: the FStS pair of section 3 again, with config schema 3's bound on the
 #    extractors' standardised inputs (features.standardize_clip = 10, the one setting that differs
 #    from walker2d-pairs; the authors' preset is schema 2, unbounded)
-for seed in 1 2 3 4 5; do
+section 6 && for seed in 1 2 3 4 5; do
   authors walker2d-pairs-schema3 walker2d --conditions "FStS,FStS*" --set run.steps=600000 --seeds "$seed" \
     --set features.standardize_clip=10
 done
@@ -111,25 +116,25 @@ ablation() {  # env, steps, seed
   PARALLEL=1 authors "$1-raw5" "$1" --conditions EtE --set run.steps="$2" --seeds "$3" & ete=$!
   wait "$sts" && wait "$ete"
 }
-for seed in 1 2 3 4 5; do ablation halfcheetah 1000000 "$seed"; done
+section 7 && for seed in 1 2 3 4 5; do ablation halfcheetah 1000000 "$seed"; done
 #    The racecar's cells (the check's StS* seeds 4-5 beside EtE on raw × 5, then
 #    EtE's seeds 1-3), then Walker2D's, seeds 1-10 × 2·10^6 (the main grid's budget)
-for seed in 4 5; do ablation racecar 1000000 "$seed"; done
-authors racecar-raw5 racecar --conditions EtE --set run.steps=1000000 --seeds 1,2,3
-for seed in 1 2 3 4 5 6 7 8 9 10; do ablation walker2d 2000000 "$seed"; done
+section 7 && for seed in 4 5; do ablation racecar 1000000 "$seed"; done
+section 7 && authors racecar-raw5 racecar --conditions EtE --set run.steps=1000000 --seeds 1,2,3
+section 7 && for seed in 1 2 3 4 5 6 7 8 9 10; do ablation walker2d 2000000 "$seed"; done
 # 8. issue 44's third part, five times the budget: the main grid to 10^7 steps (walker2d-main-1e7),
 #    StS* and StS first (claim a), then EtE (claims b, c); then HalfCheetah's EtE and StS* to 5·10^6
 #    (halfcheetah-5e6). A run whose 2·10^6-step (10^6) checkpoint is still here goes on from a copy
 #    of it; any other trains again from the start, with the committed run's numbers up to there.
-for seed in 1 2 3 4 5 6 7 8 9 10; do
+section 8 && for seed in 1 2 3 4 5 6 7 8 9 10; do
   go_on_from walker2d-main walker2d-main-1e7 "walker2d-StS-s$seed" "walker2d-StS-star-s$seed"
   authors walker2d-main-1e7 walker2d --conditions "StS,StS*" --set run.steps=10000000 --seeds "$seed"
 done
-for seeds in 1,2 3,4 5,6 7,8 9,10; do
+section 8 && for seeds in 1,2 3,4 5,6 7,8 9,10; do
   for seed in ${seeds/,/ }; do go_on_from walker2d-main walker2d-main-1e7 "walker2d-EtE-s$seed"; done
   ete walker2d-main-1e7 walker2d 10000000 "$seeds"
 done
-for seed in 1 2 3 4 5; do
+section 8 && for seed in 1 2 3 4 5; do
   go_on_from halfcheetah halfcheetah-5e6 "halfcheetah-StS-star-s$seed" "halfcheetah-EtE-s$seed"
   PARALLEL=1 authors halfcheetah-5e6 halfcheetah --conditions "StS*" --set run.steps=5000000 --seeds "$seed" & sts=$!
   PARALLEL=1 ete halfcheetah-5e6 halfcheetah 5000000 "$seed" & ete=$!

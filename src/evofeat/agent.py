@@ -18,8 +18,8 @@ from evofeat.config import episode_steps
 from evofeat.envs.make import env_dimensions, make_env
 from evofeat.errors import EvofeatError
 from evofeat.messages import count
-from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
-from evofeat.nets.mlp_policy import MLPPolicy
+from evofeat.nets import step_functions
+from evofeat.nets.feature_kernels import ExtractorWeights
 from evofeat.nets.normalizer import normalize
 from evofeat.rollout.batch import EpisodeBatch, EpisodeResults, EvaluatorSpec
 from evofeat.rollout.lockstep import ActionSpace
@@ -174,8 +174,9 @@ class _Acting:
             env.close()
         self.obs_dim = obs_dim
         self._check(first_obs)
+        make_kernel, policy_class = step_functions(agent.spec.kernels if agent.spec else "numpy")
         self.kernel = make_kernel(agent.extractor, obs_dim)
-        policy = MLPPolicy(self.kernel.feature_dim, act_dim, agent.hidden)
+        self.policy = policy = policy_class(self.kernel.feature_dim, act_dim, agent.hidden)
         self.rows = np.arange(first_obs.shape[0])
         self.layers = policy.layers(np.broadcast_to(agent.params, (len(self.rows), agent.params.size)))
         self.norm = (agent.norm_mean, agent.norm_inv_std)
@@ -205,6 +206,6 @@ class _Acting:
         x = self.kernel.features(self.rows, obs)
         if self.norm[0] is not None:
             x = normalize(x, *self.norm)
-        actions = self.actions.from_outputs(MLPPolicy.forward_layers(self.layers, x))
+        actions = self.actions.from_outputs(self.policy.forward_layers(self.layers, x))
         self.kernel.acted(self.rows, actions)
         return self.actions.for_env(actions).copy()

@@ -201,6 +201,11 @@ class EvalSection(_Section):
     episodes: int = Field(1, ge=1)
     post_episodes: int = Field(3, ge=1)
     max_steps: int | None = Field(None, ge=1, description="None: the environment's own episode length")
+    kernels: Literal["numpy", "numba"] = Field(
+        "numpy",
+        description="how the workers compute each step's features and actions: numpy (the reference) or compiled "
+        "with numba (needs evofeat[numba]; faster, equal to numpy within rounding, not bit for bit)",
+    )
 
 
 class ParallelSection(_Section):

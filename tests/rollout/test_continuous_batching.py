@@ -1,15 +1,18 @@
 """Continuous batching in the lockstep evaluator: a row freed by an ended episode takes the next
 episode waiting, of its chunk or of the next one, and no episode's numbers change for it."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 import evofeat  # noqa: F401  (registers the environments)
 from evofeat.config import FeaturesSection
 from evofeat.features import EXTRACTORS, ExtractorSettings
+from evofeat.nets.feature_kernels import make_kernel
 from evofeat.nets.mlp_policy import MLPPolicy
-from evofeat.rollout import lockstep
 from evofeat.rollout.batch import EpisodeBatch, EvaluatorSpec
+from evofeat.rollout import lockstep
 from evofeat.rollout.lockstep import LockstepEvaluator
 
 SPEC = EvaluatorSpec("evofeat/Walker2DBullet-v0", hidden=8, max_steps=60, action_noise=0.01, rows=3)
@@ -18,6 +21,12 @@ SPEC = EvaluatorSpec("evofeat/Walker2DBullet-v0", hidden=8, max_steps=60, action
 @pytest.fixture(scope="module")
 def evaluator():
     return LockstepEvaluator(SPEC)
+
+
+@pytest.fixture(scope="module")
+def compiled_evaluator():
+    pytest.importorskip("numba")
+    return LockstepEvaluator(replace(SPEC, kernels="numba"))
 
 
 def weights(kind, evaluator, version=1):
@@ -29,7 +38,7 @@ def weights(kind, evaluator, version=1):
 
 def batch(evaluator, extractor, seeds, scale=1.0, **fields):
     """Episodes of different lengths: the walkers fall after different numbers of steps."""
-    features = evaluator.obs_dim if extractor is None else lockstep.make_kernel(extractor, evaluator.obs_dim).feature_dim
+    features = evaluator.obs_dim if extractor is None else make_kernel(extractor, evaluator.obs_dim).feature_dim
     policy = MLPPolicy(features, evaluator.act_dim, SPEC.hidden)
     rng = np.random.default_rng(int(seeds[0]))
     params = np.stack([policy.initial_params(rng) * scale for _ in seeds])
@@ -63,8 +72,10 @@ def serve(evaluator, chunks, arrive_after=0):
     return sent
 
 
+@pytest.mark.parametrize("kernels", ["numpy", "numba"])
 @pytest.mark.parametrize("kind", [None, "AE-FM", "StS"])
-def test_every_episode_equals_its_run_alone_whatever_rows_and_chunks_it_shared(evaluator, kind):
+def test_every_episode_equals_its_run_alone_whatever_rows_and_chunks_it_shared(request, kind, kernels):
+    evaluator = request.getfixturevalue("evaluator" if kernels == "numpy" else "compiled_evaluator")
     extractor = None if kind is None else weights(kind, evaluator)
     chunks = [
         batch(evaluator, extractor, [11, 12, 13, 14, 15], scale=30.0),

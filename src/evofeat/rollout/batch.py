@@ -95,3 +95,4 @@ class EvaluatorSpec:
     env_kwargs: tuple[tuple[str, Any], ...] = ()
     render_mode: str | None = None
     rows: int = 1
+    kernels: str = "numpy"  # eval.kernels: the step's kernel and policy, numpy's or numba's

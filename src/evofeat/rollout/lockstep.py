@@ -16,8 +16,8 @@ import gymnasium
 import numpy as np
 
 from evofeat.envs.make import env_dimensions, make_env, resets_fresh
-from evofeat.nets.feature_kernels import ExtractorWeights, make_kernel
-from evofeat.nets.mlp_policy import MLPPolicy
+from evofeat.nets import step_functions
+from evofeat.nets.feature_kernels import ExtractorWeights
 from evofeat.nets.normalizer import normalize
 from evofeat.rollout.batch import MAX_ENVS, EpisodeBatch, EpisodeResults, EvaluatorSpec
 from evofeat.seeding import Purpose
@@ -91,8 +91,9 @@ class LockstepEvaluator:
         self._used = [False]
         self.obs_dim, self.act_dim = env_dimensions(self._envs[0])
         self.actions = ActionSpace.of(self._envs[0])
+        self._make_kernel, self.policy_class = step_functions(spec.kernels)
         self._kernel_key: tuple[str, int] | None = None
-        self._kernel = make_kernel(None, self.obs_dim)
+        self._kernel = self._make_kernel(None, self.obs_dim)
 
     def _make_env(self) -> gymnasium.Env:
         kwargs = dict(self.spec.env_kwargs)
@@ -117,7 +118,7 @@ class LockstepEvaluator:
         if key != self._kernel_key:
             if weights is not None and not weights.arrays:  # the pool sends arrays to a worker once
                 raise RuntimeError(f"extractor version {weights.version} came without its weights")
-            self._kernel = make_kernel(weights, self.obs_dim)
+            self._kernel = self._make_kernel(weights, self.obs_dim)
             self._kernel_key = key
         return self._kernel
 
@@ -206,7 +207,7 @@ class _Rows:
         self.fresh_env = evaluator.fresh_env
         self.envs: list[gymnasium.Env | None] = [None] * width
         self.kernel.reserve(width)
-        self.policy = MLPPolicy(self.kernel.feature_dim, evaluator.act_dim, self.spec.hidden)
+        self.policy = evaluator.policy_class(self.kernel.feature_dim, evaluator.act_dim, self.spec.hidden)
         d = self.kernel.feature_dim
         self.obs = np.zeros((width, evaluator.obs_dim))
         self.params = np.zeros((width, self.policy.n_params))

@@ -16,7 +16,7 @@ from evofeat._version import __version__
 from evofeat.rundir.kernels import cpu_kernels
 from evofeat.rundir.store import RunStore, writing
 
-LIBRARIES = ("numpy", "torch", "pybullet", "gymnasium", "ray")
+LIBRARIES = ("numpy", "torch", "pybullet", "gymnasium", "ray", "numba")  # numba: eval.kernels = "numba"
 RECORDS_FILE = "records.jsonl"
 
 
@@ -59,6 +59,7 @@ def record(run_dir: str | Path, action: str) -> None:
         "git_commit": git_commit(),
         "python": platform.python_version(),
         **{name: _version(name) for name in LIBRARIES},
+        "eval_kernels": store.load_config().eval.kernels,  # numba's steps have other bits than numpy's
         **cpu_kernels(),
     }
     path = Path(run_dir) / RECORDS_FILE

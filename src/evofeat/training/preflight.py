@@ -22,6 +22,7 @@ def evaluator_spec(config: Config) -> EvaluatorSpec:
         action_noise=config.policy.action_noise,
         env_kwargs=tuple(sorted(config.env_kwargs.items())),
         rows=config.parallel.rows,
+        kernels=config.eval.kernels,
     )
 
 
@@ -32,6 +33,10 @@ def check_runnable(config: Config) -> tuple[int, int]:
     dims = env_dimensions(config.env_id)  # made anew each time: a notebook may register the id again
     if config.log.tensorboard:
         check_tensorboard()
+    if config.eval.kernels == "numba":
+        from evofeat.nets.compiled_kernels import require_numba
+
+        require_numba()
     device = config.features.device
     if config.condition.uses_extractor and device.startswith("cuda") and not torch.cuda.is_available():
         raise EvofeatError(f"features.device = {device!r} but this machine has no CUDA device: use cpu")

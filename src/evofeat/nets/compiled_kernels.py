@@ -1,0 +1,244 @@
+"""The workers' per-step work compiled with numba (`eval.kernels = "numba"`, opt-in): the feature
+kernels' steps and the policy's forward pass, as loops over each row's own numbers.
+
+numpy's versions (feature_kernels, mlp_policy) spend most of a one-row step in the interpreter and
+in numpy's dispatch over arrays of a few hundred values. Here a step is one call per kernel. A
+row's products run over its own inputs in a fixed order (each output accumulates its inputs one by
+one, which the compiler vectorises over outputs without reordering any sum), so a row's result
+still does not depend on the other rows, the worker count or the chunking. No fastmath: the bits
+are the same from run to run and after a resume. They are not numpy's: BLAS sums in blocks, and
+tanh comes from another library, so the two paths agree to rounding, not bit for bit
+(tests/nets/test_compiled_kernels.py holds them together over whole episodes).
+
+Episode starts stay numpy's (`start_rows`, once per episode): only the steps are compiled.
+Functions compile on first use and are cached on disk (numba's `cache=True`, beside this file or
+in the user's cache when that is read-only), so a worker loads rather than compiles them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from evofeat.errors import EvofeatError
+from evofeat.nets import feature_kernels
+from evofeat.nets.feature_kernels import ExtractorWeights, Kernel, Rows
+from evofeat.nets.mlp_policy import MLPPolicy
+
+try:
+    import numba
+except ImportError:  # the default path needs nothing compiled
+    numba = None
+
+
+def require_numba() -> None:
+    if numba is None:
+        raise EvofeatError("eval.kernels = 'numba' needs numba: pip install 'evofeat[numba]' (or use eval.kernels = 'numpy')")
+
+
+def _njit(function=None, **options):
+    """Compiled when numba is there; the module still imports without it (require_numba says why
+    a compiled kernel cannot be built). numpy's error model: division by zero gives inf as in
+    numpy, rather than a Python exception whose check keeps every loop scalar."""
+    if function is None:
+        return lambda f: _njit(f, **options)
+    return numba.njit(cache=True, error_model="numpy", **options)(function) if numba is not None else function
+
+
+@_njit(inline="always")
+def _tanh(x):
+    """tanh to within a few ulps (1e-15 relative; x itself below 1e-8, ±1 beyond 20, NaN for NaN),
+    in arithmetic alone, so that a loop of them is vectorised: libm's tanh is a call per value, and
+    the LSTMs' tanh and sigmoids were most of a compiled step. m = e^(2|x|) - 1 from its Taylor
+    series at 2|x| / 256, then squared up eight times as e^(2y) - 1 = m (m + 2), which keeps m's
+    relative precision near 0, where 1 - 2 / (e^(2|x|) + 1) would cancel; tanh|x| = m / (m + 2)."""
+    a = abs(x)
+    a = 20.0 if a > 20.0 else a  # tanh(20) is 1 in float64; NaN passes
+    u = a * (2.0 / 256.0)
+    m = u * (1.0 + u * (1 / 2 + u * (1 / 6 + u * (1 / 24 + u * (1 / 120 + u * (1 / 720 + u * (
+        1 / 5040 + u * (1 / 40320 + u * (1 / 362880 + u * (1 / 3628800 + u * (1 / 39916800 + u / 479001600)))))))))))
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    t = a if a < 1e-8 else m / (m + 2.0)  # tanh(a) rounds to a there, subnormals included (u would underflow)
+    return math.copysign(t, x)
+
+
+@_njit
+def _affine(x, w, b, out):
+    """out = x @ w + b for one row x (n,), w (n, m): each output accumulates x_j w_j in j's order."""
+    for i in range(w.shape[1]):
+        out[i] = b[i]
+    for j in range(w.shape[0]):
+        xj = x[j]
+        for i in range(w.shape[1]):
+            out[i] += xj * w[j, i]
+
+
+@_njit
+def _accumulate(x, w, out):
+    """out += x @ w for one row x (n,)."""
+    for j in range(w.shape[0]):
+        xj = x[j]
+        for i in range(w.shape[1]):
+            out[i] += xj * w[j, i]
+
+
+@_njit
+def _standardize(obs, mean, inv_std, bound, out):
+    """feature_kernels' standardisation of one row, clipped to ±bound (inf: no clip)."""
+    for j in range(obs.size):
+        value = (obs[j] - mean[j]) * inv_std[j]
+        out[j] = min(max(value, -bound), bound)
+
+
+@_njit
+def _lstm_cell(gates, c, h_out, c_out):
+    """feature_kernels.lstm_cell for one row: gates in torch's order (input, forget, cell, output),
+    the sigmoid as (1 + tanh(x/2)) / 2 as there."""
+    hidden = c.size
+    for u in range(hidden):
+        i = (1.0 + _tanh(0.5 * gates[u])) * 0.5
+        f = (1.0 + _tanh(0.5 * gates[hidden + u])) * 0.5
+        o = (1.0 + _tanh(0.5 * gates[3 * hidden + u])) * 0.5
+        cell = f * c[u] + i * _tanh(gates[2 * hidden + u])
+        c_out[u] = cell
+        h_out[u] = o * _tanh(cell)
+
+
+@_njit
+def _encode(obs, mean, inv_std, bound, w, b, out):
+    """The autoencoder's code tanh(W s(o) + b) of each row of obs."""
+    z = np.empty(mean.size)
+    for k in range(obs.shape[0]):
+        _standardize(obs[k], mean, inv_std, bound, z)
+        _affine(z, w, b, out[k])
+        for i in range(out.shape[1]):
+            out[k, i] = _tanh(out[k, i])
+
+
+@_njit
+def _sequence_features(rows, obs, mean, inv_std, bound, w_ih, w_hh, b, h, c, out):
+    """SequenceKernel.features: one LSTM step of each of a row's staggered windows, in place.
+    Window w has read w fewer inputs than window 0; its new state goes to slot w - 1, read already;
+    the last slot is a new window's zero state, whose recurrent product is zero."""
+    window = h.shape[1]
+    z = np.empty(mean.size)
+    projected = np.empty(b.size)
+    gates = np.empty(b.size)
+    done = np.empty(h.shape[2])
+    for k in range(rows.size):
+        r = rows[k]
+        _standardize(obs[k], mean, inv_std, bound, z)
+        _affine(z, w_ih, b, projected)
+        for w in range(window):
+            gates[:] = projected
+            if w < window - 1:
+                _accumulate(h[r, w], w_hh, gates)
+            if w == 0:  # the complete window: its state gives the feature and is dropped
+                _lstm_cell(gates, c[r, 0], out[k], done)
+            else:
+                _lstm_cell(gates, c[r, w], h[r, w - 1], c[r, w - 1])
+
+
+@_njit
+def _forward_model_step(rows, z, actions, w, b, h, c):
+    """AEFMKernel.acted: the forward model's LSTM over [z_t, a_t], w = [W_ih; W_hh]^T."""
+    n_z, n_a = z.shape[1], actions.shape[1]
+    x = np.empty(n_z + n_a + h.shape[1])
+    gates = np.empty(b.size)
+    for k in range(rows.size):
+        r = rows[k]
+        x[:n_z] = z[r]
+        x[n_z : n_z + n_a] = actions[k]
+        x[n_z + n_a :] = h[r]
+        _affine(x, w, b, gates)
+        _lstm_cell(gates, c[r], h[r], c[r])
+
+
+@_njit
+def _mlp_forward(params, x, n_in, hidden, n_out, out):
+    """MLPPolicy's forward pass, row k with its own parameters params[k] (W1, b1, W2, b2 row-major)."""
+    b1_at, w2_at = n_in * hidden, n_in * hidden + hidden
+    b2_at = w2_at + hidden * n_out
+    act = np.empty(hidden)
+    for k in range(x.shape[0]):
+        p = params[k]
+        w1 = p[:b1_at].reshape(n_in, hidden)
+        _affine(x[k], w1, p[b1_at:w2_at], act)
+        for u in range(hidden):
+            act[u] = _tanh(act[u])
+        _affine(act, p[w2_at:b2_at].reshape(hidden, n_out), p[b2_at : b2_at + n_out], out[k])
+
+
+def _indices(rows: Rows, n: int) -> np.ndarray:
+    if isinstance(rows, slice):
+        return np.arange(rows.start or 0, (rows.start or 0) + n)
+    return np.ascontiguousarray(rows, dtype=np.int64)
+
+
+def _rowwise(obs: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(obs, dtype=np.float64)
+
+
+class CompiledAEKernel(feature_kernels.AEKernel):
+    def code(self, obs: np.ndarray) -> np.ndarray:
+        out = np.empty((obs.shape[0], self.enc_b.size))
+        _encode(_rowwise(obs), self.obs_mean, self.obs_inv_std, self.obs_clip, self.enc_w, self.enc_b, out)
+        return out
+
+
+class CompiledAEFMKernel(feature_kernels.AEFMKernel):
+    code = CompiledAEKernel.code
+
+    def acted(self, rows: Rows, actions: np.ndarray) -> None:
+        index = _indices(rows, actions.shape[0])
+        _forward_model_step(index, self._z, _rowwise(actions), self.fm_w, self.fm_b, self._h, self._c)
+
+
+class CompiledSequenceKernel(feature_kernels.SequenceKernel):
+    def features(self, rows: Rows, obs: np.ndarray) -> np.ndarray:
+        out = np.empty((obs.shape[0], self.feature_dim))
+        _sequence_features(
+            _indices(rows, obs.shape[0]), _rowwise(obs), self.obs_mean, self.obs_inv_std, self.obs_clip,
+            self.w_ih, self.w_hh, self.enc_b, self._h, self._c, out,
+        )
+        return out
+
+
+COMPILED_KERNELS = {
+    "AE": CompiledAEKernel, "AE-FM": CompiledAEFMKernel, "StS": CompiledSequenceKernel, "FStS": CompiledSequenceKernel,
+}
+
+
+def make_compiled_kernel(weights: ExtractorWeights | None, obs_dim: int) -> Kernel:
+    """feature_kernels.make_kernel's kernel, its steps compiled (EtE's identity has none)."""
+    require_numba()
+    if weights is None:
+        return feature_kernels.IdentityKernel(obs_dim)
+    return COMPILED_KERNELS[weights.kind](weights.arrays)
+
+
+class CompiledMLPPolicy(MLPPolicy):
+    """MLPPolicy whose `layers` are the parameter rows themselves, for the compiled forward pass."""
+
+    def __init__(self, n_inputs: int, n_outputs: int, hidden: int = 64) -> None:
+        require_numba()
+        super().__init__(n_inputs, n_outputs, hidden)
+
+    def layers(self, params: np.ndarray) -> np.ndarray:  # type: ignore[override]
+        params = np.asarray(params, dtype=np.float64)
+        if params.ndim != 2 or params.shape[1] != self.n_params:
+            raise ValueError(f"expected parameters of shape (K, {self.n_params}), got {params.shape}")
+        return np.ascontiguousarray(params)
+
+    def forward_layers(self, layers: np.ndarray, x: np.ndarray) -> np.ndarray:  # type: ignore[override]
+        out = np.empty((x.shape[0], self.n_outputs))
+        _mlp_forward(layers, _rowwise(x), self.n_inputs, self.hidden, self.n_outputs, out)
+        return out

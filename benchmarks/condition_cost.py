@@ -123,7 +123,7 @@ def child(args: argparse.Namespace) -> None:
         start = time.perf_counter()
         run = evofeat.train(
             PRESET, out=out, progress=False, condition=args.condition, seed=args.seed, steps=args.steps, workers=1,
-            backend="processes",
+            backend="processes", overrides={"eval.kernels": args.eval_kernels},
         )
         wall = time.perf_counter() - start
         with open(Path(run.path, "metrics.csv"), newline="") as f:
@@ -137,13 +137,16 @@ def child(args: argparse.Namespace) -> None:
     }))
 
 
-def start(condition: str, seed: int, steps: int, share: Path):
+def start(condition: str, seed: int, steps: int, share: Path, kernels: str):
     """A child training, started; `finish` waits for it and gathers its timers."""
     hook = worker_hook(share / "hook", WORKER_DIR, "physics_share", "install_timers")
     folders = {name: share / name for name in ("driver", "workers")}
     for folder in folders.values():
         folder.mkdir()
-    command = python("condition_cost.py", "--child", "--condition", condition, "--seed", str(seed), "--steps", str(steps))
+    command = python(
+        "condition_cost.py", "--child", "--condition", condition, "--seed", str(seed), "--steps", str(steps),
+        "--eval-kernels", kernels,
+    )
     tree = Path(__file__).resolve().parents[1] / "src"
     path = [hook, tree, *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep))]
     process = start_child(command, path, {
@@ -164,13 +167,13 @@ def finish(process, folders: dict[str, Path]) -> dict[str, float]:
     return result
 
 
-def measure(condition: str, steps: int, runs: int) -> list[dict[str, float]]:
-    """`runs` trainings of `condition` at once (seeds 1..runs)."""
+def measure(condition: str, steps: int, runs: int, kernels: str) -> list[dict[str, float]]:
+    """`runs` trainings of `condition` at once (seeds 1..runs), their steps on `kernels`."""
     with tempfile.TemporaryDirectory() as share:
         started = []
         for seed in range(1, runs + 1):
             Path(share, str(seed)).mkdir()
-            started.append(start(condition, seed, steps, Path(share, str(seed))))
+            started.append(start(condition, seed, steps, Path(share, str(seed)), kernels))
         return [finish(*s) for s in started]
 
 
@@ -181,7 +184,8 @@ def table(results: dict[str, list[dict[str, float]]]) -> str:
     """Markdown: per condition steps/s, its ratio to EtE, and each part's mean share of the wall time."""
     rate = {c: statistics.mean(r["steps"] / r["wall_time"] for r in runs) for c, runs in results.items()}
     generation_rate = {c: statistics.mean(r["generation_rate"] for r in runs) for c, runs in results.items()}
-    base, generation_base = rate.get("EtE"), generation_rate.get("EtE")
+    first = next(iter(results))  # EtE on the first kernels: the ratios' base
+    base, generation_base = (rate[first], generation_rate[first]) if first.startswith("EtE") else (None, None)
     lines = [
         "| condition | runs | generations | steps/s | / EtE | generations' steps/s | / EtE | wall s | "
         + " | ".join(COLUMNS) + " |",
@@ -210,19 +214,27 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=30_000, help="each run's budget (the preset counts the samples' steps)")
     parser.add_argument("--serial", action="store_true", help="one run at a time (default: 2 at once, as the grid)")
     parser.add_argument("--rounds", type=int, default=1, help="times each condition runs, in turns")
+    parser.add_argument(
+        "--kernels", default="numpy", help="comma-separated eval.kernels, each condition on each in turn (numpy,numba)"
+    )
+    parser.add_argument("--eval-kernels", default="numpy", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         child(args)
         return
-    conditions = args.conditions.split(",")
-    results: dict[str, list[dict[str, float]]] = {c: [] for c in conditions}
+    kernels = args.kernels.split(",")
+    cells = [(c, k) for c in args.conditions.split(",") for k in kernels]
+    name = {(c, k): c if len(kernels) == 1 else f"{c} {k}" for c, k in cells}
+    results: dict[str, list[dict[str, float]]] = {name[cell]: [] for cell in cells}
     for round_ in range(args.rounds):
-        for condition in conditions:
-            runs = measure(condition, args.steps, 1 if args.serial else 2)
-            results[condition] += runs
+        for condition, kernel in cells:
+            runs = measure(condition, args.steps, 1 if args.serial else 2, kernel)
+            results[name[condition, kernel]] += runs
             rates = ", ".join(f"{r['steps'] / r['wall_time']:,.0f} ({r['generation_rate']:,.0f})" for r in runs)
             walls = ", ".join(f"{r['wall']:.1f}" for r in runs)
-            print(f"round {round_ + 1} {condition}: {rates} steps/s (generations'), wall {walls} s", flush=True)
+            print(
+                f"round {round_ + 1} {name[condition, kernel]}: {rates} steps/s (generations'), wall {walls} s", flush=True
+            )
     setting = "one run at a time" if args.serial else "2 runs at once"
     print(f"\nwalker2d, {PRESET}, {args.steps:,} steps a run, 1 worker each, {setting}; shares of the wall time\n")
     print(table(results))

@@ -47,15 +47,25 @@ def install_timers(out_dir: str) -> None:
         timers.patch(cls, "step", "env", less=["physics"])
         timers.patch(cls, "reset", "reset")
 
-    make_kernel = lockstep.make_kernel
+    def timed(make_kernel):
+        def timed_kernel(*args, **kwargs):
+            kernel = make_kernel(*args, **kwargs)
+            kernel.features = timers.wrap(kernel.features, "kernels")
+            kernel.acted = timers.wrap(kernel.acted, "kernels")
+            return kernel
 
-    def timed_kernel(*args, **kwargs):
-        kernel = make_kernel(*args, **kwargs)
-        kernel.features = timers.wrap(kernel.features, "kernels")
-        kernel.acted = timers.wrap(kernel.acted, "kernels")
-        return kernel
+        return timed_kernel
 
-    lockstep.make_kernel = timed_kernel
+    if hasattr(lockstep, "step_functions"):  # eval.kernels' makers (since 79f073b)
+        step_functions = lockstep.step_functions
+
+        def timed_step_functions(kernels):
+            make_kernel, policy_class = step_functions(kernels)
+            return timed(make_kernel), policy_class
+
+        lockstep.step_functions = timed_step_functions
+    else:  # an older tree's, for --trees
+        lockstep.make_kernel = timed(lockstep.make_kernel)
 
     def dump() -> None:
         timers.dump(out_dir)
@@ -80,6 +90,8 @@ def child(args: argparse.Namespace) -> None:
     if serial:
         install_timers(os.environ[SHARE_DIR])
     overrides = {"features.random_episodes": args.random_episodes, "features.pretrain_epochs": 1}
+    if args.eval_kernels != "numpy":  # an older tree has no such setting
+        overrides["eval.kernels"] = args.eval_kernels
     with tempfile.TemporaryDirectory() as out:
         start, cpu = time.perf_counter(), time.process_time()
         evofeat.train(
@@ -92,7 +104,9 @@ def child(args: argparse.Namespace) -> None:
     print(json.dumps({"wall": wall, "driver_cpu": cpu}))
 
 
-def measure(tree: str, env: str, condition: str, steps: int, workers: int, random_episodes: int) -> dict:
+def measure(
+    tree: str, env: str, condition: str, steps: int, workers: int, random_episodes: int, kernels: str = "numpy"
+) -> dict:
     """A child training with the timers in every process; the workers' sums added up."""
     with tempfile.TemporaryDirectory() as share:
         hook = worker_hook(Path(share, "hook"), SHARE_DIR, "physics_share", "install_timers")
@@ -100,7 +114,7 @@ def measure(tree: str, env: str, condition: str, steps: int, workers: int, rando
         timers.mkdir()
         command = python(
             "physics_share.py", "--child", "--env", env, "--condition", condition, "--steps", str(steps),
-            "--workers", str(workers), "--random-episodes", str(random_episodes),
+            "--workers", str(workers), "--random-episodes", str(random_episodes), "--eval-kernels", kernels,
         )
         result = run_child(command, [hook, tree], {SHARE_DIR: str(timers)})
         records = timer_records(timers)
@@ -122,24 +136,26 @@ def main() -> None:
     parser.add_argument("--random-episodes", type=int, default=100, help="of the initial dataset (pre-training: 1 epoch)")
     parser.add_argument("--serial-steps", type=int, default=0, help="also serial walker2d runs of this many steps")
     parser.add_argument("--trees", default="src", help="comma-separated src folders to measure, alternating")
+    parser.add_argument("--kernels", default="numpy", help="comma-separated eval.kernels to measure, alternating (numpy,numba)")
+    parser.add_argument("--eval-kernels", default="numpy", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         child(args)
         return
-    trees = args.trees.split(",")
+    trees = [(tree, kernels) for tree in args.trees.split(",") for kernels in args.kernels.split(",")]
     print(
-        f"{'tree':24} {'env':12} {'cond':6} {'physics':>8} {'env':>6} {'reset':>6} {'kernels':>8}"
+        f"{'tree, kernels':30} {'env':12} {'cond':6} {'physics':>8} {'env':>6} {'reset':>6} {'kernels':>8}"
         f" {'evaluator':>9} {'wait':>6} {'driver':>7} {'worker s':>9}"
     )
     for env in args.envs.split(","):
         for condition in args.conditions.split(","):
-            for tree in trees:
-                r = measure(tree, env, condition, args.steps, args.workers, args.random_episodes)
+            for tree, kernels in trees:
+                r = measure(tree, env, condition, args.steps, args.workers, args.random_episodes, kernels)
                 total = r["total"]
                 evaluator = total - sum(r[p] for p in PARTS)
                 shares = [r[p] / total for p in PARTS[:4]] + [evaluator / total, r["wait"] / total]
                 print(
-                    f"{tree[-24:]:24} {env:12} {condition:6} {shares[0]:8.3f} {shares[1]:6.3f} {shares[2]:6.3f}"
+                    f"{tree[-22:] + ', ' + kernels:30} {env:12} {condition:6} {shares[0]:8.3f} {shares[1]:6.3f} {shares[2]:6.3f}"
                     f" {shares[3]:8.3f} {shares[4]:9.3f} {shares[5]:6.3f} {r['driver_cpu'] / r['wall']:7.3f}"
                     f" {total:9.1f}",
                     flush=True,
@@ -147,10 +163,10 @@ def main() -> None:
     if args.serial_steps:
         print(f"\nserial walker2d, {args.serial_steps} steps: physics / whole wall time")
         for condition in ("EtE", "StS"):
-            for tree in trees:
-                r = measure(tree, "walker2d", condition, args.serial_steps, 0, args.random_episodes)
+            for tree, kernels in trees:
+                r = measure(tree, "walker2d", condition, args.serial_steps, 0, args.random_episodes, kernels)
                 print(
-                    f"{tree[-24:]:24} {condition:6} physics {r['physics'] / r['wall']:.3f}  env {r['env'] / r['wall']:.3f}"
+                    f"{tree[-22:] + ', ' + kernels:30} {condition:6} physics {r['physics'] / r['wall']:.3f}  env {r['env'] / r['wall']:.3f}"
                     f"  reset {r['reset'] / r['wall']:.3f}  wall {r['wall']:.1f} s",
                     flush=True,
                 )

@@ -253,11 +253,12 @@ class FeaturesSection(_Section):
         "dataset, so that a sensor constant there cannot standardise to hundreds later (inf: no bound, as in schema 2)",
     )
     device: str = "cpu"
-    training: Literal["numpy", "numpy-aefm", "torch"] = Field(
+    training: Literal["numpy", "numpy-aefm", "numba-aefm", "torch"] = Field(
         "numpy-aefm",
         description="on the CPU, minibatch updates written out in numpy (faster; equal to torch within float32 "
-        "rounding) for StS and FStS (numpy), for StS, FStS and AE-FM (numpy-aefm), or torch autograd and Adam for all "
-        "(torch, the reference); AE and CUDA always use torch",
+        "rounding) for StS and FStS (numpy), for StS, FStS and AE-FM (numpy-aefm), the same with AE-FM's LSTM steps "
+        "compiled (numba-aefm, needs evofeat[numba]), or torch autograd and Adam for all (torch, the reference); AE "
+        "and CUDA always use torch",
     )
     threads: int = Field(
         1, ge=1, description="torch and numpy BLAS threads of the main process (process-wide); the numbers depend on it"

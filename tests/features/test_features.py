@@ -1,6 +1,7 @@
 """Feature extractors: numpy export against torch, learning on a known system, the buffer, and the
 AE-FM recurrent state."""
 
+import importlib.util
 import math
 
 import numpy as np
@@ -13,6 +14,7 @@ from evofeat.features.extractors import STD_FLOOR
 from evofeat.nets.feature_kernels import make_kernel
 
 OBS, ACT = 6, 2
+NEEDS_NUMBA = pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="needs evofeat[numba]")
 
 
 def oscillator_episodes(n_episodes, length, seed):
@@ -374,7 +376,10 @@ def _trained_twice(kind, training, buffer, **settings):
 
 @pytest.mark.parametrize(
     ("kind", "training", "batch_size"),
-    [("StS", "numpy", 50), ("FStS", "numpy", 50), ("AE-FM", "numpy-aefm", 50), ("AE-FM", "numpy-aefm", 250)],
+    [
+        ("StS", "numpy", 50), ("FStS", "numpy", 50), ("AE-FM", "numpy-aefm", 50), ("AE-FM", "numpy-aefm", 250),
+        pytest.param("AE-FM", "numba-aefm", 50, marks=NEEDS_NUMBA), pytest.param("AE-FM", "numba-aefm", 250, marks=NEEDS_NUMBA),
+    ],
 )
 def test_numpy_updates_follow_the_torch_reference_over_hundreds_of_updates(kind, training, batch_size):
     """The numpy updates against torch autograd and Adam: the same minibatches, losses and
@@ -396,10 +401,14 @@ def test_numpy_updates_follow_the_torch_reference_over_hundreds_of_updates(kind,
         np.testing.assert_allclose(value, reference.export().arrays[key], rtol=1e-4, atol=2e-6, err_msg=key)
 
 
-@pytest.mark.parametrize(("kind", "training", "same_as"), [("AE-FM", "numpy", "torch"), ("StS", "numpy-aefm", "numpy")])
+@pytest.mark.parametrize(
+    ("kind", "training", "same_as"),
+    [("AE-FM", "numpy", "torch"), ("StS", "numpy-aefm", "numpy"), pytest.param("FStS", "numba-aefm", "numpy", marks=NEEDS_NUMBA)],
+)
 def test_a_training_value_keeps_the_numbers_it_had(kind, training, same_as):
     """A config.toml computes what it computed when it was written: "numpy" still trains AE-FM
-    with torch, and "numpy-aefm" trains StS as "numpy" does, bit for bit."""
+    with torch, and "numpy-aefm" trains StS as "numpy" does, bit for bit ("numba-aefm" too: it
+    compiles AE-FM's update alone)."""
     buffer = filled_buffer(oscillator_episodes(4, 60, seed=0))
     (a, a_losses), (b, b_losses) = (_trained_twice(kind, t, buffer) for t in (training, same_as))
     assert a_losses == b_losses
@@ -420,3 +429,17 @@ def test_cuda_training_follows_the_cpu_reference(kind):
         trained[device] = ex.export().arrays
     for key, value in trained["cpu"].items():
         np.testing.assert_allclose(trained["cuda"][key], value, rtol=1e-3, atol=1e-4, err_msg=key)
+
+
+@NEEDS_NUMBA
+def test_the_compiled_aefm_update_repeats_itself_and_is_not_numpys():
+    """numba-aefm is deterministic within its path (the same 300 updates twice give the same bits,
+    across two training phases) and is another path than numpy-aefm (its sums run in another
+    order), held to torch by test_numpy_updates_follow_the_torch_reference_over_hundreds_of_updates."""
+    buffer = filled_buffer(oscillator_episodes(6, 60, seed=1))
+    (a, a_losses), (b, b_losses) = (_trained_twice("AE-FM", "numba-aefm", buffer) for _ in range(2))
+    (numpy_trained, _) = _trained_twice("AE-FM", "numpy-aefm", buffer)
+    assert a_losses == b_losses
+    for key, value in a.state_dict().items():
+        np.testing.assert_array_equal(value, b.state_dict()[key], err_msg=key)
+    assert not np.array_equal(a.export().arrays["fm_w"], numpy_trained.export().arrays["fm_w"])

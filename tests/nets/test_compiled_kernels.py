@@ -14,6 +14,7 @@ from evofeat.errors import EvofeatError
 from evofeat.features import EXTRACTORS, ExtractorSettings
 from evofeat.nets import MLPPolicy, step_functions
 from evofeat.nets import compiled_kernels as compiled
+from evofeat.nets import numba_support
 from evofeat.nets.feature_kernels import make_kernel
 from evofeat.rundir.store import RunStore
 from evofeat.training.preflight import check_runnable
@@ -55,14 +56,14 @@ def test_the_tanh_is_libm_tanh_to_a_few_ulps():
         rng.normal(0, 4, 20_000), rng.normal(0, 1e-6, 1000), np.linspace(-25, 25, 5001),
         [0.0, -0.0, 5e-324, 1e-300, 19.99, 20.0, 20.01, 700.0, -700.0, np.inf, -np.inf],
     ])
-    ours = np.array([compiled._tanh(v) for v in x[:50]] + [0.0] * (x.size - 50))  # as a scalar function too
+    ours = np.array([numba_support.tanh(v) for v in x[:50]] + [0.0] * (x.size - 50))  # as a scalar function too
     out = np.empty_like(x)
     compiled._encode(x[:, None], np.zeros(1), np.ones(1), math.inf, np.ones((1, 1)), np.zeros(1), out[:, None])
     np.testing.assert_array_equal(ours[:50], out[:50])
     expected = np.tanh(x)
     np.testing.assert_allclose(out, expected, rtol=2e-15, atol=0)
-    assert math.copysign(1.0, compiled._tanh(-0.0)) == -1.0
-    assert np.isnan(compiled._tanh(math.nan))
+    assert math.copysign(1.0, numba_support.tanh(-0.0)) == -1.0
+    assert np.isnan(numba_support.tanh(math.nan))
 
 
 @pytest.mark.parametrize("clip", [math.inf, 1.5])
@@ -109,9 +110,12 @@ def test_step_functions_pick_the_path():
 
 
 def test_a_missing_numba_is_named_before_the_run_starts(monkeypatch, tiny_config):
-    monkeypatch.setattr(compiled, "numba", None)
+    monkeypatch.setattr(numba_support, "numba", None)
     with pytest.raises(EvofeatError, match=r"eval.kernels = 'numba' needs numba: pip install 'evofeat\[numba\]'"):
         check_runnable(tiny_config(eval__kernels="numba"))
+    with pytest.raises(EvofeatError, match=r"features.training = 'numba-aefm' needs numba: .* features.training = 'numpy-aefm'"):
+        check_runnable(tiny_config(run__condition="AE-FM*", features__training="numba-aefm"))
+    check_runnable(tiny_config(features__training="numba-aefm"))  # EtE trains no extractor
 
 
 @pytest.mark.parametrize("condition", ["StS*", "AE-FM*"])

@@ -23,7 +23,9 @@ from evofeat.features.sequence_update import SequenceUpdate
 from evofeat.nets.feature_kernels import ExtractorWeights, clip_standardized
 
 EpochCallback = Callable[[int, int, float], None]
-NUMPY_TRAINING = {"torch": (), "numpy": ("StS", "FStS"), "numpy-aefm": ("StS", "FStS", "AE-FM")}
+NUMPY_TRAINING = {
+    "torch": (), "numpy": ("StS", "FStS"), "numpy-aefm": ("StS", "FStS", "AE-FM"), "numba-aefm": ("StS", "FStS", "AE-FM"),
+}
 """The extractors each features.training value trains with an update written out in numpy (on
 the CPU). A value never gains an extractor: a config.toml must compute what it computed when it
 was written, and a numpy update equals torch's only within float32 rounding."""
@@ -302,7 +304,13 @@ class AEFMExtractor(Extractor):
         return recon + pred
 
     def _numpy_update(self) -> ForwardModelUpdate | None:
-        return ForwardModelUpdate(self.model, self.optimizer) if self._numpy_training() else None
+        if not self._numpy_training():
+            return None
+        if self.settings.training == "numba-aefm":  # numba loads only when asked for
+            from evofeat.features.forward_model_compiled import CompiledForwardModelUpdate
+
+            return CompiledForwardModelUpdate(self.model, self.optimizer)
+        return ForwardModelUpdate(self.model, self.optimizer)
 
 
 class SequenceExtractor(Extractor):

@@ -175,11 +175,15 @@ class ForwardModelUpdate:
         return z, z2[rows:], loss
 
     def _recurrence(self, ws: _Workspace, z: np.ndarray, actions: np.ndarray) -> None:
-        """The LSTM over [z_t, a_t] from a zero state: eight numpy calls a step."""
+        """The LSTM over [z_t, a_t] from a zero state."""
         n, L, _ = actions.shape
         H = self.hidden
         ws.x[:L, H : 2 * H] = z.reshape(n, L, H).transpose(1, 2, 0)
         ws.x[:L, 2 * H : -1] = actions.transpose(1, 2, 0)
+        self._forward_steps(ws)
+
+    def _forward_steps(self, ws: _Workspace) -> None:
+        """The recurrence's steps: eight numpy calls each."""
         w_gates, half, ic, (ic_g, ic_c) = self.w_gates, np.float32(0.5), ws.ic, ws.ic_halves
         for x_t, gates_2d, gates, sig, i_f, g_c, c, tanh_c, o, h in ws.forward_steps:
             np.dot(w_gates, x_t, out=gates_2d)
@@ -213,7 +217,7 @@ class ForwardModelUpdate:
 
     def _backward_through_time(self, ws: _Workspace) -> None:
         """The LSTM's gradients: the factors that do not depend on the recurrence for all steps
-        at once, then five numpy calls a step."""
+        at once, then the steps, then the weights' gradients in one gemm."""
         grad, H, y, tc = self.adam.grad, self.hidden, ws.y, ws.tc
         L, _, n = tc.shape
         act, deriv = y[:L, :4], ws.deriv
@@ -229,6 +233,16 @@ class ForwardModelUpdate:
         np.subtract(1.0, dc_of, out=dc_of)
         dc_of *= act[:, 0]
         ws.q_f[:-1, 1] = act[1:, 2]
+        self._backward_steps(ws)
+        d_gates = ws.e[:L, :4].reshape(L, 4 * H, n).transpose(1, 0, 2).reshape(4 * H, L * n)  # views at n = 1
+        dw = np.matmul(d_gates, ws.x[:L].transpose(0, 2, 1).reshape(L * n, ws.width), out=ws.dw)
+        np.take(dw[:, :H], self.unorder, axis=0, out=grad["lstm.weight_hh_l0"])
+        np.take(dw[:, H:-1], self.unorder, axis=0, out=grad["lstm.weight_ih_l0"])
+        np.take(dw[:, -1], self.unorder, out=grad["lstm.bias_ih_l0"])
+        grad["lstm.bias_hh_l0"][...] = grad["lstm.bias_ih_l0"]
+
+    def _backward_steps(self, ws: _Workspace) -> None:
+        """Backward through the recurrence's steps: five numpy calls each."""
         w_back_t, prod, (prod_h, prod_c) = self.w_back.T, ws.prod, ws.prod_halves
         for e_next, dh_2d, dh, dh_dc, factors, dc, dz_o_of, dz_o, dc_row, dz_ifg_of, dz_ifg in ws.backward_steps:
             np.dot(w_back_t, e_next, out=dh_2d)
@@ -236,12 +250,6 @@ class ForwardModelUpdate:
             np.add(prod_h, prod_c, out=dc)
             np.multiply(dh, dz_o_of, out=dz_o)
             np.multiply(dc_row, dz_ifg_of, out=dz_ifg)
-        d_gates = ws.e[:L, :4].reshape(L, 4 * H, n).transpose(1, 0, 2).reshape(4 * H, L * n)  # views at n = 1
-        dw = np.matmul(d_gates, ws.x[:L].transpose(0, 2, 1).reshape(L * n, ws.width), out=ws.dw)
-        np.take(dw[:, :H], self.unorder, axis=0, out=grad["lstm.weight_hh_l0"])
-        np.take(dw[:, H:-1], self.unorder, axis=0, out=grad["lstm.weight_ih_l0"])
-        np.take(dw[:, -1], self.unorder, out=grad["lstm.bias_ih_l0"])
-        grad["lstm.bias_hh_l0"][...] = grad["lstm.bias_ih_l0"]
 
     def __call__(self, obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, mask: np.ndarray) -> float:
         """One update on a minibatch of chunks (N, L, ·) and their mask (N, L); returns its loss

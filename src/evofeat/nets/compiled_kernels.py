@@ -17,60 +17,16 @@ in the user's cache when that is read-only), so a worker loads rather than compi
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from evofeat.errors import EvofeatError
-from evofeat.nets import feature_kernels
-from evofeat.nets.feature_kernels import ExtractorWeights, Kernel, Rows
+from evofeat.nets.feature_kernels import (
+    AEFMKernel, AEKernel, ExtractorWeights, IdentityKernel, Kernel, Rows, SequenceKernel,
+)
 from evofeat.nets.mlp_policy import MLPPolicy
-
-try:
-    import numba
-except ImportError:  # the default path needs nothing compiled
-    numba = None
+from evofeat.nets.numba_support import njit, require_numba, tanh
 
 
-def require_numba() -> None:
-    if numba is None:
-        raise EvofeatError("eval.kernels = 'numba' needs numba: pip install 'evofeat[numba]' (or use eval.kernels = 'numpy')")
-
-
-def _njit(function=None, **options):
-    """Compiled when numba is there; the module still imports without it (require_numba says why
-    a compiled kernel cannot be built). numpy's error model: division by zero gives inf as in
-    numpy, rather than a Python exception whose check keeps every loop scalar."""
-    if function is None:
-        return lambda f: _njit(f, **options)
-    return numba.njit(cache=True, error_model="numpy", **options)(function) if numba is not None else function
-
-
-@_njit(inline="always")
-def _tanh(x):
-    """tanh to within a few ulps (1e-15 relative; x itself below 1e-8, ±1 beyond 20, NaN for NaN),
-    in arithmetic alone, so that a loop of them is vectorised: libm's tanh is a call per value, and
-    the LSTMs' tanh and sigmoids were most of a compiled step. m = e^(2|x|) - 1 from its Taylor
-    series at 2|x| / 256, then squared up eight times as e^(2y) - 1 = m (m + 2), which keeps m's
-    relative precision near 0, where 1 - 2 / (e^(2|x|) + 1) would cancel; tanh|x| = m / (m + 2)."""
-    a = abs(x)
-    a = 20.0 if a > 20.0 else a  # tanh(20) is 1 in float64; NaN passes
-    u = a * (2.0 / 256.0)
-    m = u * (1.0 + u * (1 / 2 + u * (1 / 6 + u * (1 / 24 + u * (1 / 120 + u * (1 / 720 + u * (
-        1 / 5040 + u * (1 / 40320 + u * (1 / 362880 + u * (1 / 3628800 + u * (1 / 39916800 + u / 479001600)))))))))))
-    m = m * (m + 2.0)
-    m = m * (m + 2.0)
-    m = m * (m + 2.0)
-    m = m * (m + 2.0)
-    m = m * (m + 2.0)
-    m = m * (m + 2.0)
-    m = m * (m + 2.0)
-    m = m * (m + 2.0)
-    t = a if a < 1e-8 else m / (m + 2.0)  # tanh(a) rounds to a there, subnormals included (u would underflow)
-    return math.copysign(t, x)
-
-
-@_njit
+@njit
 def _affine(x, w, b, out):
     """out = x @ w + b for one row x (n,), w (n, m): each output accumulates x_j w_j in j's order."""
     for i in range(w.shape[1]):
@@ -81,7 +37,7 @@ def _affine(x, w, b, out):
             out[i] += xj * w[j, i]
 
 
-@_njit
+@njit
 def _accumulate(x, w, out):
     """out += x @ w for one row x (n,)."""
     for j in range(w.shape[0]):
@@ -90,7 +46,7 @@ def _accumulate(x, w, out):
             out[i] += xj * w[j, i]
 
 
-@_njit
+@njit
 def _standardize(obs, mean, inv_std, bound, out):
     """feature_kernels' standardisation of one row, clipped to ±bound (inf: no clip)."""
     for j in range(obs.size):
@@ -98,21 +54,21 @@ def _standardize(obs, mean, inv_std, bound, out):
         out[j] = min(max(value, -bound), bound)
 
 
-@_njit
+@njit
 def _lstm_cell(gates, c, h_out, c_out):
     """feature_kernels.lstm_cell for one row: gates in torch's order (input, forget, cell, output),
     the sigmoid as (1 + tanh(x/2)) / 2 as there."""
     hidden = c.size
     for u in range(hidden):
-        i = (1.0 + _tanh(0.5 * gates[u])) * 0.5
-        f = (1.0 + _tanh(0.5 * gates[hidden + u])) * 0.5
-        o = (1.0 + _tanh(0.5 * gates[3 * hidden + u])) * 0.5
-        cell = f * c[u] + i * _tanh(gates[2 * hidden + u])
+        i = (1.0 + tanh(0.5 * gates[u])) * 0.5
+        f = (1.0 + tanh(0.5 * gates[hidden + u])) * 0.5
+        o = (1.0 + tanh(0.5 * gates[3 * hidden + u])) * 0.5
+        cell = f * c[u] + i * tanh(gates[2 * hidden + u])
         c_out[u] = cell
-        h_out[u] = o * _tanh(cell)
+        h_out[u] = o * tanh(cell)
 
 
-@_njit
+@njit
 def _encode(obs, mean, inv_std, bound, w, b, out):
     """The autoencoder's code tanh(W s(o) + b) of each row of obs."""
     z = np.empty(mean.size)
@@ -120,10 +76,10 @@ def _encode(obs, mean, inv_std, bound, w, b, out):
         _standardize(obs[k], mean, inv_std, bound, z)
         _affine(z, w, b, out[k])
         for i in range(out.shape[1]):
-            out[k, i] = _tanh(out[k, i])
+            out[k, i] = tanh(out[k, i])
 
 
-@_njit
+@njit
 def _sequence_features(rows, obs, mean, inv_std, bound, w_ih, w_hh, b, h, c, out):
     """SequenceKernel.features: one LSTM step of each of a row's staggered windows, in place.
     Window w has read w fewer inputs than window 0; its new state goes to slot w - 1, read already;
@@ -147,7 +103,7 @@ def _sequence_features(rows, obs, mean, inv_std, bound, w_ih, w_hh, b, h, c, out
                 _lstm_cell(gates, c[r, w], h[r, w - 1], c[r, w - 1])
 
 
-@_njit
+@njit
 def _forward_model_step(rows, z, actions, w, b, h, c):
     """AEFMKernel.acted: the forward model's LSTM over [z_t, a_t], w = [W_ih; W_hh]^T."""
     n_z, n_a = z.shape[1], actions.shape[1]
@@ -162,7 +118,7 @@ def _forward_model_step(rows, z, actions, w, b, h, c):
         _lstm_cell(gates, c[r], h[r], c[r])
 
 
-@_njit
+@njit
 def _mlp_forward(params, x, n_in, hidden, n_out, out):
     """MLPPolicy's forward pass, row k with its own parameters params[k] (W1, b1, W2, b2 row-major)."""
     b1_at, w2_at = n_in * hidden, n_in * hidden + hidden
@@ -173,7 +129,7 @@ def _mlp_forward(params, x, n_in, hidden, n_out, out):
         w1 = p[:b1_at].reshape(n_in, hidden)
         _affine(x[k], w1, p[b1_at:w2_at], act)
         for u in range(hidden):
-            act[u] = _tanh(act[u])
+            act[u] = tanh(act[u])
         _affine(act, p[w2_at:b2_at].reshape(hidden, n_out), p[b2_at : b2_at + n_out], out[k])
 
 
@@ -187,14 +143,14 @@ def _rowwise(obs: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(obs, dtype=np.float64)
 
 
-class CompiledAEKernel(feature_kernels.AEKernel):
+class CompiledAEKernel(AEKernel):
     def code(self, obs: np.ndarray) -> np.ndarray:
         out = np.empty((obs.shape[0], self.enc_b.size))
         _encode(_rowwise(obs), self.obs_mean, self.obs_inv_std, self.obs_clip, self.enc_w, self.enc_b, out)
         return out
 
 
-class CompiledAEFMKernel(feature_kernels.AEFMKernel):
+class CompiledAEFMKernel(AEFMKernel):
     code = CompiledAEKernel.code
 
     def acted(self, rows: Rows, actions: np.ndarray) -> None:
@@ -202,7 +158,7 @@ class CompiledAEFMKernel(feature_kernels.AEFMKernel):
         _forward_model_step(index, self._z, _rowwise(actions), self.fm_w, self.fm_b, self._h, self._c)
 
 
-class CompiledSequenceKernel(feature_kernels.SequenceKernel):
+class CompiledSequenceKernel(SequenceKernel):
     def features(self, rows: Rows, obs: np.ndarray) -> np.ndarray:
         out = np.empty((obs.shape[0], self.feature_dim))
         _sequence_features(
@@ -221,7 +177,7 @@ def make_compiled_kernel(weights: ExtractorWeights | None, obs_dim: int) -> Kern
     """feature_kernels.make_kernel's kernel, its steps compiled (EtE's identity has none)."""
     require_numba()
     if weights is None:
-        return feature_kernels.IdentityKernel(obs_dim)
+        return IdentityKernel(obs_dim)
     return COMPILED_KERNELS[weights.kind](weights.arrays)
 
 

@@ -33,10 +33,12 @@ def check_runnable(config: Config) -> tuple[int, int]:
     dims = env_dimensions(config.env_id)  # made anew each time: a notebook may register the id again
     if config.log.tensorboard:
         check_tensorboard()
-    if config.eval.kernels == "numba":
-        from evofeat.nets.compiled_kernels import require_numba
+    from evofeat.nets.numba_support import require_numba
 
+    if config.eval.kernels == "numba":
         require_numba()
+    if config.features.training == "numba-aefm" and config.condition.uses_extractor:
+        require_numba("features.training = 'numba-aefm'", "features.training = 'numpy-aefm'")
     device = config.features.device
     if config.condition.uses_extractor and device.startswith("cuda") and not torch.cuda.is_available():
         raise EvofeatError(f"features.device = {device!r} but this machine has no CUDA device: use cpu")

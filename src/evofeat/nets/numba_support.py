@@ -1,0 +1,51 @@
+"""numba where it is installed (evofeat[numba]), for the opt-in compiled paths: the workers' step
+(eval.kernels = "numba", compiled_kernels) and AE-FM's update (features.training = "numba-aefm")."""
+
+from __future__ import annotations
+
+import math
+
+from evofeat.errors import EvofeatError
+
+try:
+    import numba
+except ImportError:  # the default path needs nothing compiled
+    numba = None
+
+
+def require_numba(setting: str = "eval.kernels = 'numba'", instead: str = "eval.kernels = 'numpy'") -> None:
+    if numba is None:
+        raise EvofeatError(f"{setting} needs numba: pip install 'evofeat[numba]' (or use {instead})")
+
+
+def njit(function=None, **options):
+    """Compiled when numba is there; the module still imports without it (require_numba says why
+    a compiled kernel cannot be built). numpy's error model: division by zero gives inf as in
+    numpy, rather than a Python exception whose check keeps every loop scalar."""
+    if function is None:
+        return lambda f: njit(f, **options)
+    return numba.njit(cache=True, error_model="numpy", **options)(function) if numba is not None else function
+
+
+@njit(inline="always")
+def tanh(x):
+    """tanh to within a few ulps (1e-15 relative; x itself below 1e-8, ±1 beyond 20, NaN for NaN),
+    in arithmetic alone, so that a loop of them is vectorised: libm's tanh is a call per value, and
+    the LSTMs' tanh and sigmoids were most of a compiled step. m = e^(2|x|) - 1 from its Taylor
+    series at 2|x| / 256, then squared up eight times as e^(2y) - 1 = m (m + 2), which keeps m's
+    relative precision near 0, where 1 - 2 / (e^(2|x|) + 1) would cancel; tanh|x| = m / (m + 2)."""
+    a = abs(x)
+    a = 20.0 if a > 20.0 else a  # tanh(20) is 1 in float64; NaN passes
+    u = a * (2.0 / 256.0)
+    m = u * (1.0 + u * (1 / 2 + u * (1 / 6 + u * (1 / 24 + u * (1 / 120 + u * (1 / 720 + u * (
+        1 / 5040 + u * (1 / 40320 + u * (1 / 362880 + u * (1 / 3628800 + u * (1 / 39916800 + u / 479001600)))))))))))
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    m = m * (m + 2.0)
+    t = a if a < 1e-8 else m / (m + 2.0)  # tanh(a) rounds to a there, subnormals included (u would underflow)
+    return math.copysign(t, x)

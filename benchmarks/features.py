@@ -1,8 +1,8 @@
 """Extractor training speed (not a test: prints numbers, asserts nothing): ms per minibatch update
 and training samples per second for AE, AE-FM, StS and FStS, with torch autograd and Adam (the
 reference, features.training = "torch") and with the numpy updates where evofeat has them
-(features.training = "numpy" for StS and FStS, "numpy-aefm" for AE-FM), in one run on one thread
-(torch's and numpy's BLAS), with the FLOP floor of an update at this machine's measured matmul
+(features.training = "numpy" for StS and FStS, "numpy-aefm" for AE-FM, and "numba-aefm" where numba
+is installed), in one run on one thread (torch's and numpy's BLAS), with the FLOP floor of an update at this machine's measured matmul
 speed. The variants of an extractor take turns, best of --rounds, so that a busy machine slows
 them alike. With --before CHECKOUT, that checkout's StS/FStS numpy update (its
 features/sequence_update.py) takes its turn too: before and after in the same run. With --device
@@ -16,6 +16,7 @@ the same run.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import time
 
 import numpy as np
@@ -175,6 +176,8 @@ def main() -> None:
             variants["numpy before"] = ("before", "cpu")
         if kind in numpy_value:
             variants[numpy_value[kind]] = (numpy_value[kind], "cpu")
+        if kind == "AE-FM" and importlib.util.find_spec("numba") is not None:
+            variants["numba-aefm"] = ("numba-aefm", "cpu")
         times, samples = timed_variants(
             kind, variants, buffer, args.obs, args.act, args.hidden, args.updates, args.rounds, before
         )

@@ -131,8 +131,10 @@ def _capped(updates: int, cap: int | None) -> int:
 
 def _ms_per_update(features, seconds: float) -> float:
     """Time minibatch updates on the measured data for about `seconds` (on a copy of nothing that
-    matters: the trainer is thrown away)."""
+    matters: the trainer is thrown away). One update first, untimed: a run pays its one-time costs
+    (workspaces, loading compiled code) once, not per update."""
     rng = np.random.default_rng(0)
+    features.extractor.fit(features.buffer, 1, 1, rng)
     updates, started = 0, time.perf_counter()
     while time.perf_counter() - started < seconds:
         updates += features.extractor.fit(features.buffer, 1, 50, rng)

@@ -246,6 +246,12 @@ class FeaturesSection(_Section):
     lr: float = Field(1e-3, gt=0)
     pretrain_max_updates: int | None = Field(None, ge=1, description="cap on pre-training's minibatch updates")
     continual_max_updates: int | None = Field(None, ge=1, description="cap on each generation's minibatch updates (*)")
+    mse_buffer_samples: int = Field(
+        2048,
+        ge=1,
+        description="feature_mse_buffer is estimated on this many random samples of the buffer; fewer cost less and "
+        "change that column alone (AE-FM*'s 2,048 chunks of 50 steps are most of its driver's time per generation)",
+    )
     standardize_clip: float = Field(
         10.0,
         gt=0,

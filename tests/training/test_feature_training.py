@@ -265,3 +265,17 @@ def test_feature_drift_is_the_mean_square_move_of_the_probe_features(condition):
     del state[feature_phase.PROBE]  # a checkpoint from before the probe existed
     unprobed.load_state_dict(state)
     assert np.isnan(unprobed.learn(segments, generation=3)["feature_drift"])
+
+
+def test_fewer_buffer_mse_samples_change_that_column_alone(tmp_path, tiny_config):
+    """features.mse_buffer_samples is a metric's cost: its own random stream picks the samples, so
+    every other number of the run, the extractor's training included, stays as it was."""
+    full, _, _ = run(tmp_path, "full", tiny_config(run__condition="AE-FM*", **FEATURES))
+    few, _, _ = run(tmp_path, "few", tiny_config(run__condition="AE-FM*", features__mse_buffer_samples=3, **FEATURES))
+    full_rows, few_rows = compared(full), compared(few)
+    assert len(full_rows) == len(few_rows) >= 3
+    for a, b in zip(full_rows, few_rows, strict=True):
+        assert {k: v for k, v in a.items() if k != "feature_mse_buffer"} == {
+            k: v for k, v in b.items() if k != "feature_mse_buffer"
+        }
+        assert a["feature_mse_buffer"] != b["feature_mse_buffer"]

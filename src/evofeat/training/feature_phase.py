@@ -26,7 +26,6 @@ from evofeat.rollout.batch import EpisodeBatch, Trajectory
 from evofeat.rundir.store import FEATURE_COLUMNS
 from evofeat.seeding import Purpose, episode_seeds, stream
 
-MSE_BUFFER_SAMPLES = 2048  # feature_mse_buffer is estimated on this many samples of the buffer
 IN_USE, IN_USE_VERSION = "extractor_in_use", "_version"  # checkpoint keys of features.overlap's lagging weights
 PROBE_STEPS = 256  # feature_drift is measured on the first this many steps of the random dataset
 PROBE = "drift_probe"  # checkpoint key of those steps
@@ -249,9 +248,13 @@ class FeatureLearning:
         """Without *, buffer and extractor never change: one estimate (on the subset of generation 0,
         so a resumed run recomputes the same number) serves every generation."""
         if self.continual:
-            return self.extractor.mse(self.buffer, MSE_BUFFER_SAMPLES, stream(self.seed, Purpose.FEATURE_MSE, generation))
+            return self.extractor.mse(
+                self.buffer, self.settings.mse_buffer_samples, stream(self.seed, Purpose.FEATURE_MSE, generation)
+            )
         if self._frozen_buffer_mse is None:
-            self._frozen_buffer_mse = self.extractor.mse(self.buffer, MSE_BUFFER_SAMPLES, stream(self.seed, Purpose.FEATURE_MSE, 0))
+            self._frozen_buffer_mse = self.extractor.mse(
+                self.buffer, self.settings.mse_buffer_samples, stream(self.seed, Purpose.FEATURE_MSE, 0)
+            )
         return self._frozen_buffer_mse
 
     def _train(self, epochs: int, max_updates: int | None, generation: int) -> float:

@@ -16,7 +16,7 @@ import torch
 
 from evofeat.features.forward_model_update import ForwardModelUpdate, _Workspace
 from evofeat.features.models import AutoEncoderForwardModel
-from evofeat.nets.numba_support import njit, require_numba, tanh
+from evofeat.nets.numba_support import COMPILED_AEFM, njit, require_numba, tanh
 
 
 @njit
@@ -76,7 +76,7 @@ class CompiledForwardModelUpdate(ForwardModelUpdate):
     """ForwardModelUpdate whose recurrence steps are the compiled `_forward` and `_backward`."""
 
     def __init__(self, model: AutoEncoderForwardModel, optimizer: torch.optim.Adam) -> None:
-        require_numba("features.training = 'numba-aefm'", "features.training = 'numpy-aefm'")
+        require_numba(*COMPILED_AEFM)
         super().__init__(model, optimizer)
         self._w_gates_t = np.empty(self.w_gates.T.shape, np.float32)
 

@@ -13,7 +13,12 @@ except ImportError:  # the default path needs nothing compiled
     numba = None
 
 
-def require_numba(setting: str = "eval.kernels = 'numba'", instead: str = "eval.kernels = 'numpy'") -> None:
+# the setting that asks for numba and the one to use instead, for each compiled path
+COMPILED_STEP = ("eval.kernels = 'numba'", "eval.kernels = 'numpy'")
+COMPILED_AEFM = ("features.training = 'numba-aefm'", "features.training = 'numpy-aefm'")
+
+
+def require_numba(setting: str = COMPILED_STEP[0], instead: str = COMPILED_STEP[1]) -> None:
     if numba is None:
         raise EvofeatError(f"{setting} needs numba: pip install 'evofeat[numba]' (or use {instead})")
 

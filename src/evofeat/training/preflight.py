@@ -33,12 +33,15 @@ def check_runnable(config: Config) -> tuple[int, int]:
     dims = env_dimensions(config.env_id)  # made anew each time: a notebook may register the id again
     if config.log.tensorboard:
         check_tensorboard()
-    from evofeat.nets.numba_support import require_numba
+    wants_numba = config.eval.kernels == "numba"
+    wants_compiled_aefm = config.features.training == "numba-aefm" and config.condition.uses_extractor
+    if wants_numba or wants_compiled_aefm:  # numba's import alone takes most of a second: only when asked for
+        from evofeat.nets.numba_support import COMPILED_AEFM, require_numba
 
-    if config.eval.kernels == "numba":
-        require_numba()
-    if config.features.training == "numba-aefm" and config.condition.uses_extractor:
-        require_numba("features.training = 'numba-aefm'", "features.training = 'numpy-aefm'")
+        if wants_numba:
+            require_numba()
+        if wants_compiled_aefm:
+            require_numba(*COMPILED_AEFM)
     device = config.features.device
     if config.condition.uses_extractor and device.startswith("cuda") and not torch.cuda.is_available():
         raise EvofeatError(f"features.device = {device!r} but this machine has no CUDA device: use cpu")

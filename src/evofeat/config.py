@@ -231,6 +231,9 @@ class LogSection(_Section):
     tensorboard: bool = Field(False, description="write every metrics column to RUN/tb/ (needs evofeat[tb])")
 
 
+COMPILED_TRAININGS = ("numba-aefm", "numba")  # the features.training values that compile an update with numba
+
+
 class FeaturesSection(_Section):
     """Feature learning (DESIGN §4–5); ignored by EtE."""
 
@@ -259,11 +262,11 @@ class FeaturesSection(_Section):
         "dataset, so that a sensor constant there cannot standardise to hundreds later (inf: no bound, as in schema 2)",
     )
     device: str = "cpu"
-    training: Literal["numpy", "numpy-aefm", "numba-aefm", "torch"] = Field(
+    training: Literal["numpy", "numpy-aefm", "numba-aefm", "numba", "torch"] = Field(
         "numpy-aefm",
         description="on the CPU, minibatch updates written out in numpy (faster; equal to torch within float32 "
         "rounding) for StS and FStS (numpy), for StS, FStS and AE-FM (numpy-aefm), the same with AE-FM's LSTM steps "
-        "compiled (numba-aefm, needs evofeat[numba]), or torch autograd and Adam for all (torch, the reference); AE "
+        "compiled (numba-aefm, needs evofeat[numba]), StS's and FStS's compiled as well (numba, needs evofeat[numba]), or torch autograd and Adam for all (torch, the reference); AE "
         "and CUDA always use torch",
     )
     threads: int = Field(

@@ -379,6 +379,8 @@ def _trained_twice(kind, training, buffer, **settings):
     [
         ("StS", "numpy", 50), ("FStS", "numpy", 50), ("AE-FM", "numpy-aefm", 50), ("AE-FM", "numpy-aefm", 250),
         pytest.param("AE-FM", "numba-aefm", 50, marks=NEEDS_NUMBA), pytest.param("AE-FM", "numba-aefm", 250, marks=NEEDS_NUMBA),
+        pytest.param("StS", "numba", 50, marks=NEEDS_NUMBA), pytest.param("FStS", "numba", 50, marks=NEEDS_NUMBA),
+        pytest.param("StS", "numba", 37, marks=NEEDS_NUMBA),
     ],
 )
 def test_numpy_updates_follow_the_torch_reference_over_hundreds_of_updates(kind, training, batch_size):
@@ -403,12 +405,15 @@ def test_numpy_updates_follow_the_torch_reference_over_hundreds_of_updates(kind,
 
 @pytest.mark.parametrize(
     ("kind", "training", "same_as"),
-    [("AE-FM", "numpy", "torch"), ("StS", "numpy-aefm", "numpy"), pytest.param("FStS", "numba-aefm", "numpy", marks=NEEDS_NUMBA)],
+    [
+        ("AE-FM", "numpy", "torch"), ("StS", "numpy-aefm", "numpy"), pytest.param("FStS", "numba-aefm", "numpy", marks=NEEDS_NUMBA),
+        pytest.param("AE-FM", "numba", "numba-aefm", marks=NEEDS_NUMBA),
+    ],
 )
 def test_a_training_value_keeps_the_numbers_it_had(kind, training, same_as):
     """A config.toml computes what it computed when it was written: "numpy" still trains AE-FM
     with torch, and "numpy-aefm" trains StS as "numpy" does, bit for bit ("numba-aefm" too: it
-    compiles AE-FM's update alone)."""
+    compiles AE-FM's update alone; "numba" compiles AE-FM's update as "numba-aefm" does)."""
     buffer = filled_buffer(oscillator_episodes(4, 60, seed=0))
     (a, a_losses), (b, b_losses) = (_trained_twice(kind, t, buffer) for t in (training, same_as))
     assert a_losses == b_losses
@@ -432,14 +437,19 @@ def test_cuda_training_follows_the_cpu_reference(kind):
 
 
 @NEEDS_NUMBA
-def test_the_compiled_aefm_update_repeats_itself_and_is_not_numpys():
-    """numba-aefm is deterministic within its path (the same 300 updates twice give the same bits,
-    across two training phases) and is another path than numpy-aefm (its sums run in another
-    order), held to torch by test_numpy_updates_follow_the_torch_reference_over_hundreds_of_updates."""
+@pytest.mark.parametrize(
+    ("kind", "compiled", "numpy_training", "weight"),
+    [("AE-FM", "numba-aefm", "numpy-aefm", "fm_w"), ("StS", "numba", "numpy", "enc_w"), ("FStS", "numba", "numpy", "enc_w")],
+)
+def test_a_compiled_update_repeats_itself_and_is_not_numpys(kind, compiled, numpy_training, weight):
+    """A compiled update is deterministic within its path (the same 300 updates twice give the
+    same bits, across two training phases) and is another path than numpy's (its sums run in
+    another order, its tanh is another), held to torch by
+    test_numpy_updates_follow_the_torch_reference_over_hundreds_of_updates."""
     buffer = filled_buffer(oscillator_episodes(6, 60, seed=1))
-    (a, a_losses), (b, b_losses) = (_trained_twice("AE-FM", "numba-aefm", buffer) for _ in range(2))
-    (numpy_trained, _) = _trained_twice("AE-FM", "numpy-aefm", buffer)
+    (a, a_losses), (b, b_losses) = (_trained_twice(kind, compiled, buffer) for _ in range(2))
+    (numpy_trained, _) = _trained_twice(kind, numpy_training, buffer)
     assert a_losses == b_losses
     for key, value in a.state_dict().items():
         np.testing.assert_array_equal(value, b.state_dict()[key], err_msg=key)
-    assert not np.array_equal(a.export().arrays["fm_w"], numpy_trained.export().arrays["fm_w"])
+    assert not np.array_equal(a.export().arrays[weight], numpy_trained.export().arrays[weight])

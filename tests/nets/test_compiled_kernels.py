@@ -66,6 +66,19 @@ def test_the_tanh_is_libm_tanh_to_a_few_ulps():
     assert np.isnan(numba_support.tanh(math.nan))
 
 
+def test_the_float32_tanh_is_tanh_to_float32_rounding():
+    """The compiled StS/FStS training's tanh, against float64's rounded to float32: within 6 ulp
+    (4e-7 relative) everywhere, odd, and 1 where float32's tanh is."""
+    x = np.concatenate([np.linspace(-12, 12, 24_001), np.random.default_rng(0).normal(0, 0.01, 1000), [0.0, 1e-30]])
+    x = x.astype(np.float32)
+    ours = np.array([numba_support.tanh_float32(v) for v in x], np.float32)
+    expected = np.tanh(x.astype(np.float64))
+    np.testing.assert_allclose(ours, expected, rtol=4e-7, atol=0)
+    assert np.all(np.abs(ours.astype(np.float64) - expected) <= 6 * np.spacing(np.abs(expected).astype(np.float32)))
+    np.testing.assert_array_equal(ours, -np.array([numba_support.tanh_float32(-v) for v in x], np.float32))
+    assert ours[x >= 9].min() == 1.0
+
+
 @pytest.mark.parametrize("clip", [math.inf, 1.5])
 @pytest.mark.parametrize("kind", ["AE", "AE-FM", "StS", "FStS"])
 def test_compiled_kernels_give_numpys_features_over_whole_episodes(kind, clip):
@@ -115,31 +128,34 @@ def test_a_missing_numba_is_named_before_the_run_starts(monkeypatch, tiny_config
         check_runnable(tiny_config(eval__kernels="numba"))
     with pytest.raises(EvofeatError, match=r"features.training = 'numba-aefm' needs numba: .* features.training = 'numpy-aefm'"):
         check_runnable(tiny_config(run__condition="AE-FM*", features__training="numba-aefm"))
+    with pytest.raises(EvofeatError, match=r"features.training = 'numba' needs numba: .* features.training = 'numpy-aefm'"):
+        check_runnable(tiny_config(run__condition="StS*", features__training="numba"))
     check_runnable(tiny_config(features__training="numba-aefm"))  # EtE trains no extractor
 
 
-@pytest.mark.parametrize("condition", ["StS*", "AE-FM*"])
-def test_a_compiled_run_repeats_with_two_workers_and_follows_the_numpy_run(tmp_path, tiny_config, condition):
-    config = tiny_config(run__condition=condition, eval__kernels="numba", **FEATURES)
-    serial = train(tmp_path, "serial", config)
-    pooled = train(
-        tmp_path, "pooled", tiny_config(
-            run__condition=condition, eval__kernels="numba", parallel__backend="processes", parallel__workers=2,
-            **FEATURES,
-        ),
-    )
+@pytest.mark.parametrize(("condition", "training"), [("StS*", "numpy-aefm"), ("AE-FM*", "numpy-aefm"), ("StS*", "numba")])
+def test_a_compiled_run_repeats_with_two_workers_and_follows_the_numpy_run(tmp_path, tiny_config, condition, training):
+    """The compiled step, and with features.training = "numba" the compiled extractor update too."""
+    compiled = {"run__condition": condition, "eval__kernels": "numba", "features__training": training, **FEATURES}
+    serial = train(tmp_path, "serial", tiny_config(**compiled))
+    pooled = train(tmp_path, "pooled", tiny_config(parallel__backend="processes", parallel__workers=2, **compiled))
     np.testing.assert_equal(metrics_without_time(serial), metrics_without_time(pooled))
     reference = train(tmp_path, "numpy", tiny_config(run__condition=condition, **FEATURES))
     ours, theirs = metrics_without_time(serial), metrics_without_time(reference)
     assert len(ours) == len(theirs) >= 3
-    for a, b in zip(ours, theirs, strict=True):  # the same episodes, returns and extractor updates, to rounding
+    # the same episodes, returns and extractor updates, to rounding; the compiled training's
+    # rounding grows through its updates into the features, and the walker's falls make it grow
+    # further (returns 6e-4 apart at generation 6), so that run is held to its first two
+    rtol, rows = (1e-6, len(ours)) if training == "numpy-aefm" else (1e-4, 2)
+    for a, b in zip(ours[:rows], theirs[:rows], strict=True):
         assert a.keys() == b.keys() and a["steps"] == b["steps"]
-        np.testing.assert_allclose([a[key] for key in a], [b[key] for key in a], rtol=1e-6)
+        np.testing.assert_allclose([a[key] for key in a], [b[key] for key in a], rtol=rtol)
     assert RunStore(serial.path).load_config().eval.kernels == "numba"
 
 
-def test_a_compiled_run_resumes_to_the_uninterrupted_runs_numbers(tmp_path, tiny_config):
-    config = tiny_config(run__condition="StS*", eval__kernels="numba", **FEATURES)
+@pytest.mark.parametrize("training", ["numpy-aefm", "numba"])
+def test_a_compiled_run_resumes_to_the_uninterrupted_runs_numbers(tmp_path, tiny_config, training):
+    config = tiny_config(run__condition="StS*", eval__kernels="numba", features__training=training, **FEATURES)
     straight = train(tmp_path, "straight", config)
     stopped = RunStore.create(tmp_path / "stopped", config.resolved())
     with pytest.raises(KeyboardInterrupt):

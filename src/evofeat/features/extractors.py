@@ -25,10 +25,13 @@ from evofeat.nets.feature_kernels import ExtractorWeights, clip_standardized
 EpochCallback = Callable[[int, int, float], None]
 NUMPY_TRAINING = {
     "torch": (), "numpy": ("StS", "FStS"), "numpy-aefm": ("StS", "FStS", "AE-FM"), "numba-aefm": ("StS", "FStS", "AE-FM"),
+    "numba": ("StS", "FStS", "AE-FM"),
 }
 """The extractors each features.training value trains with an update written out in numpy (on
 the CPU). A value never gains an extractor: a config.toml must compute what it computed when it
 was written, and a numpy update equals torch's only within float32 rounding."""
+COMPILED_TRAINING = {"numba-aefm": ("AE-FM",), "numba": ("StS", "FStS", "AE-FM")}
+"""Of those, the ones whose update has its recurrence compiled with numba."""
 STD_FLOOR = 1e-2  # a sensor constant in random data (a foot never touching) must not blow up later
 EVAL_CHUNK = 4096
 
@@ -108,6 +111,9 @@ class Extractor:
 
     def _numpy_training(self) -> bool:
         return self.kind in NUMPY_TRAINING[self.settings.training] and self.device.type == "cpu"
+
+    def _compiled_training(self) -> bool:
+        return self.kind in COMPILED_TRAINING.get(self.settings.training, ())
 
     # -- shared ---------------------------------------------------------------------------------
 
@@ -306,10 +312,10 @@ class AEFMExtractor(Extractor):
     def _numpy_update(self) -> ForwardModelUpdate | None:
         if not self._numpy_training():
             return None
-        if self.settings.training == "numba-aefm":  # numba loads only when asked for
+        if self._compiled_training():  # numba loads only when asked for
             from evofeat.features.forward_model_compiled import CompiledForwardModelUpdate
 
-            return CompiledForwardModelUpdate(self.model, self.optimizer)
+            return CompiledForwardModelUpdate(self.model, self.optimizer, self.settings.training)
         return ForwardModelUpdate(self.model, self.optimizer)
 
 
@@ -336,7 +342,13 @@ class SequenceExtractor(Extractor):
         return {**self.model.export(), "window": np.array(self.settings.window)}
 
     def _numpy_update(self) -> SequenceUpdate | None:
-        return SequenceUpdate(self.model, self.optimizer) if self._numpy_training() else None
+        if not self._numpy_training():
+            return None
+        if self._compiled_training():  # numba loads only when asked for
+            from evofeat.features.sequence_compiled import CompiledSequenceUpdate
+
+            return CompiledSequenceUpdate(self.model, self.optimizer, self.settings.training)
+        return SequenceUpdate(self.model, self.optimizer)
 
 
 class StSExtractor(SequenceExtractor):

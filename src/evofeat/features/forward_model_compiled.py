@@ -16,7 +16,7 @@ import torch
 
 from evofeat.features.forward_model_update import ForwardModelUpdate, _Workspace
 from evofeat.features.models import AutoEncoderForwardModel
-from evofeat.nets.numba_support import COMPILED_AEFM, njit, require_numba, tanh
+from evofeat.nets.numba_support import compiled_training, njit, require_numba, tanh
 
 
 @njit
@@ -75,8 +75,8 @@ def _backward(w_back, e, dh_dc, q_f, dgate_o, dgate_ifg):
 class CompiledForwardModelUpdate(ForwardModelUpdate):
     """ForwardModelUpdate whose recurrence steps are the compiled `_forward` and `_backward`."""
 
-    def __init__(self, model: AutoEncoderForwardModel, optimizer: torch.optim.Adam) -> None:
-        require_numba(*COMPILED_AEFM)
+    def __init__(self, model: AutoEncoderForwardModel, optimizer: torch.optim.Adam, training: str) -> None:
+        require_numba(*compiled_training(training))
         super().__init__(model, optimizer)
         self._w_gates_t = np.empty(self.w_gates.T.shape, np.float32)
 

@@ -141,11 +141,13 @@ class _Recurrence:
         self._dc_next = np.empty((batch, hidden), np.float32)
         self._dw = np.empty_like(w.w_hh)
 
-    def forward(self, projected: list[np.ndarray]) -> None:
-        """projected[t] = x_t W_ih^T + b; the hidden states land in self.h."""
+    def forward(self, projected: np.ndarray) -> None:
+        """projected[:, t] = x_t W_ih^T + b, (B, steps, 4H), or (B, 1, 4H) for the same input at
+        every step; the hidden states land in self.h."""
         w, hidden, act = self.w, self.w.hidden, self.act
         g_part = slice(2 * hidden, 3 * hidden)
-        for t, pre in enumerate(projected):
+        for t in range(self.steps):
+            pre = projected[:, t if projected.shape[1] > 1 else 0]
             if t == 0:
                 gates = pre
             else:
@@ -176,10 +178,10 @@ class _Recurrence:
         np.subtract(1.0, self.dtanh_o, out=self.dtanh_o)
         self.dtanh_o *= act[..., 3 * hidden :]
 
-    def backward(self, dh_out: list[np.ndarray] | None, dh_last: np.ndarray | None, dw_hh: np.ndarray) -> None:
+    def backward(self, dh_out: np.ndarray | None, dh_last: np.ndarray | None, dw_hh: np.ndarray) -> None:
         """BPTT: the gradients of the gate pre-activations at every step into self.dgate, and of
-        W_hh into dw_hh, given the loss's gradient with respect to each step's output (None:
-        none) and to the last state."""
+        W_hh into dw_hh, given the loss's gradient with respect to each step's output (B, steps,
+        H; None: none) and to the last state (None: none)."""
         w, hidden = self.w, self.w.hidden
         dh_next, have_dc_next = dh_last, False
         dw_hh.fill(0.0)
@@ -188,9 +190,9 @@ class _Recurrence:
             if dh_out is None:
                 dh = dh_next
             elif dh_next is None:
-                dh = dh_out[t]
+                dh = dh_out[:, t]
             else:
-                dh = np.add(dh_out[t], dh_next, out=self._dh)
+                dh = np.add(dh_out[:, t], dh_next, out=self._dh)
             dc = np.multiply(self.dtanh_o[t], dh, out=self._dc)
             if have_dc_next:
                 dc += self._dc_next
@@ -211,10 +213,13 @@ class _Recurrence:
 class _Workspace:
     """The buffers of one batch size (an epoch's last minibatch is smaller)."""
 
-    def __init__(self, encoder: _LSTMWeights, decoder: _LSTMWeights, batch: int, steps: int, obs: int) -> None:
+    def __init__(
+        self, recurrence: type[_Recurrence], encoder: _LSTMWeights, decoder: _LSTMWeights, batch: int, steps: int,
+        obs: int,
+    ) -> None:
         hidden = encoder.hidden
-        self.encoder = _Recurrence(encoder, steps, batch, gates_batch_major=True)
-        self.decoder = _Recurrence(decoder, steps, batch, gates_batch_major=False)
+        self.encoder = recurrence(encoder, steps, batch, gates_batch_major=True)
+        self.decoder = recurrence(decoder, steps, batch, gates_batch_major=False)
         self.projected = np.empty((batch, steps, 4 * hidden), np.float32)
         self.dec_in = np.empty((batch, 4 * hidden), np.float32)
         self.error = np.empty((batch * steps, obs), np.float32)
@@ -228,6 +233,8 @@ class _Workspace:
 
 class SequenceUpdate:
     """Minibatch updates of a SequenceToSequence model with its torch Adam optimiser, in numpy."""
+
+    recurrence = _Recurrence  # the LSTMs' steps forward and back (sequence_compiled: compiled)
 
     def __init__(self, model: SequenceToSequence, optimizer: torch.optim.Adam) -> None:
         self.adam = FlatAdam(model, optimizer)
@@ -245,18 +252,18 @@ class SequenceUpdate:
         batch, steps, obs = windows.shape
         key = (batch, steps, obs)
         if key not in self._workspaces:
-            self._workspaces[key] = _Workspace(self.encoder, self.decoder, batch, steps, obs)
+            self._workspaces[key] = _Workspace(self.recurrence, self.encoder, self.decoder, batch, steps, obs)
         ws = self._workspaces[key]
         enc, dec, grad = self.encoder, self.decoder, self.adam.grad
         flat = windows.reshape(batch * steps, obs)
         projected = ws.projected
         np.matmul(flat, enc.w_ih.T, out=projected.reshape(batch * steps, -1))
         projected += np.add(enc.b_ih, enc.b_hh, out=ws.enc_bias)
-        ws.encoder.forward([projected[:, t] for t in range(steps)])
+        ws.encoder.forward(projected)
         code = ws.encoder.h[:, -1]
         dec_in = np.matmul(code, dec.w_ih.T, out=ws.dec_in)  # the same input at every step: projected once
         dec_in += np.add(dec.b_ih, dec.b_hh, out=ws.dec_bias)
-        ws.decoder.forward([dec_in] * steps)
+        ws.decoder.forward(dec_in[:, None])
         states = ws.decoder.h.reshape(batch * steps, dec.hidden)
         error = np.matmul(states, self.out_w.T, out=ws.error)
         error += self.out_b
@@ -269,7 +276,7 @@ class SequenceUpdate:
         np.sum(d_out, axis=0, out=grad["output.bias"])
         d_states = ws.d_states
         np.matmul(d_out, self.out_w, out=d_states.reshape(batch * steps, dec.hidden))
-        ws.decoder.backward([d_states[:, t] for t in range(steps)], None, grad["decoder.weight_hh_l0"])
+        ws.decoder.backward(d_states, None, grad["decoder.weight_hh_l0"])
         d_dec_in = np.sum(ws.decoder.dgates, axis=0, out=ws.d_dec_in)
         ws.encoder.backward(None, np.matmul(d_dec_in, dec.w_ih, out=ws.d_code), grad["encoder.weight_hh_l0"])
         d_projected = ws.encoder.dgates.reshape(batch * steps, -1)

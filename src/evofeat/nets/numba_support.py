@@ -1,9 +1,12 @@
 """numba where it is installed (evofeat[numba]), for the opt-in compiled paths: the workers' step
-(eval.kernels = "numba", compiled_kernels) and AE-FM's update (features.training = "numba-aefm")."""
+(eval.kernels = "numba", compiled_kernels) and the extractors' updates (features.training =
+"numba-aefm": AE-FM's, "numba": StS's and FStS's too)."""
 
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from evofeat.errors import EvofeatError
 
@@ -15,7 +18,10 @@ except ImportError:  # the default path needs nothing compiled
 
 # the setting that asks for numba and the one to use instead, for each compiled path
 COMPILED_STEP = ("eval.kernels = 'numba'", "eval.kernels = 'numpy'")
-COMPILED_AEFM = ("features.training = 'numba-aefm'", "features.training = 'numpy-aefm'")
+
+
+def compiled_training(training: str) -> tuple[str, str]:
+    return f"features.training = {training!r}", "features.training = 'numpy-aefm'"
 
 
 def require_numba(setting: str = COMPILED_STEP[0], instead: str = COMPILED_STEP[1]) -> None:
@@ -54,3 +60,31 @@ def tanh(x):
     m = m * (m + 2.0)
     t = a if a < 1e-8 else m / (m + 2.0)  # tanh(a) rounds to a there, subnormals included (u would underflow)
     return math.copysign(t, x)
+
+
+# tanh_float32's rational function x P(x^2) / Q(x^2): weighted least squares of the relative error
+# on 40,000 Chebyshev points of [0, 9], reweighted toward the minimax (Lawson); float32's tanh is
+# 1 beyond 9
+_TANH32_P = (9.99999980e-01, 1.33810359e-01, 3.49559999e-03, 2.06092640e-05, 1.33548884e-08)
+_TANH32_Q = (1.00000000e00, 4.67143515e-01, 2.58770282e-02, 3.28565363e-04, 7.77665641e-07)
+
+
+@njit(inline="always")
+def tanh_float32(x):
+    """tanh of a float32 in float32 arithmetic, to 3.7e-7 relative (6 ulp), for the compiled
+    training's activations: a rational function that the compiler runs 8 values at a time, where
+    tanh above is float64's precision at 4 lanes and libm's tanhf one value a call."""
+    a = min(max(x, np.float32(-9.0)), np.float32(9.0))
+    y = a * a
+    p = np.float32(_TANH32_P[4])
+    p = p * y + np.float32(_TANH32_P[3])
+    p = p * y + np.float32(_TANH32_P[2])
+    p = p * y + np.float32(_TANH32_P[1])
+    p = p * y + np.float32(_TANH32_P[0])
+    q = np.float32(_TANH32_Q[4])
+    q = q * y + np.float32(_TANH32_Q[3])
+    q = q * y + np.float32(_TANH32_Q[2])
+    q = q * y + np.float32(_TANH32_Q[1])
+    q = q * y + np.float32(_TANH32_Q[0])
+    one = np.float32(1.0)
+    return a * p / q if y < np.float32(81.0) else (one if a > 0 else -one)  # ±1 from 9 on, as float32's

@@ -7,7 +7,7 @@ from __future__ import annotations
 import torch
 from threadpoolctl import threadpool_limits
 
-from evofeat.config import Config, FeaturesSection
+from evofeat.config import COMPILED_TRAININGS, Config, FeaturesSection
 from evofeat.envs.make import env_dimensions
 from evofeat.errors import EvofeatError
 from evofeat.rollout.batch import EvaluatorSpec
@@ -34,14 +34,15 @@ def check_runnable(config: Config) -> tuple[int, int]:
     if config.log.tensorboard:
         check_tensorboard()
     wants_numba = config.eval.kernels == "numba"
-    wants_compiled_aefm = config.features.training == "numba-aefm" and config.condition.uses_extractor
-    if wants_numba or wants_compiled_aefm:  # numba's import alone takes most of a second: only when asked for
-        from evofeat.nets.numba_support import COMPILED_AEFM, require_numba
+    training = config.features.training
+    wants_compiled_training = training in COMPILED_TRAININGS and config.condition.uses_extractor
+    if wants_numba or wants_compiled_training:  # numba's import alone takes most of a second: only when asked for
+        from evofeat.nets.numba_support import compiled_training, require_numba
 
         if wants_numba:
             require_numba()
-        if wants_compiled_aefm:
-            require_numba(*COMPILED_AEFM)
+        if wants_compiled_training:
+            require_numba(*compiled_training(training))
     device = config.features.device
     if config.condition.uses_extractor and device.startswith("cuda") and not torch.cuda.is_available():
         raise EvofeatError(f"features.device = {device!r} but this machine has no CUDA device: use cpu")

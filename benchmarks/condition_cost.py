@@ -3,7 +3,8 @@
 Each training is the authors' walker2d preset (presets/authors/walker2d.toml) under one condition,
 in a child process of its own, as the grid runs it: 2 runs at once (seeds 1 and 2), 1 worker each;
 `--serial` runs one at a time. The conditions take turns, round after round, so that a ratio to
-EtE compares trainings that shared the machine's load.
+EtE compares trainings that shared the machine's load. `--kernels numpy,numba` and `--training
+numpy-aefm,numba` run each condition on each step path and each extractor training in turn.
 
 Timers are wrapped around functions in the child's processes only (benchmarks/timers.py), so
 evofeat carries no timer code. In the worker, physics_share.py's timers: `kernels` are the
@@ -123,7 +124,7 @@ def child(args: argparse.Namespace) -> None:
         start = time.perf_counter()
         run = evofeat.train(
             PRESET, out=out, progress=False, condition=args.condition, seed=args.seed, steps=args.steps, workers=1,
-            backend="processes", overrides={"eval.kernels": args.eval_kernels},
+            backend="processes", overrides={"eval.kernels": args.eval_kernels, **training_override(args.features_training)},
         )
         wall = time.perf_counter() - start
         with open(Path(run.path, "metrics.csv"), newline="") as f:
@@ -137,7 +138,11 @@ def child(args: argparse.Namespace) -> None:
     }))
 
 
-def start(condition: str, seed: int, steps: int, share: Path, kernels: str):
+def training_override(training: str) -> dict[str, str]:
+    return {"features.training": training} if training != "preset" else {}
+
+
+def start(condition: str, seed: int, steps: int, share: Path, kernels: str, training: str):
     """A child training, started; `finish` waits for it and gathers its timers."""
     hook = worker_hook(share / "hook", WORKER_DIR, "physics_share", "install_timers")
     folders = {name: share / name for name in ("driver", "workers")}
@@ -145,7 +150,7 @@ def start(condition: str, seed: int, steps: int, share: Path, kernels: str):
         folder.mkdir()
     command = python(
         "condition_cost.py", "--child", "--condition", condition, "--seed", str(seed), "--steps", str(steps),
-        "--eval-kernels", kernels,
+        "--eval-kernels", kernels, "--features-training", training,
     )
     tree = Path(__file__).resolve().parents[1] / "src"
     path = [hook, tree, *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep))]
@@ -167,13 +172,14 @@ def finish(process, folders: dict[str, Path]) -> dict[str, float]:
     return result
 
 
-def measure(condition: str, steps: int, runs: int, kernels: str) -> list[dict[str, float]]:
-    """`runs` trainings of `condition` at once (seeds 1..runs), their steps on `kernels`."""
+def measure(condition: str, steps: int, runs: int, kernels: str, training: str) -> list[dict[str, float]]:
+    """`runs` trainings of `condition` at once (seeds 1..runs), their steps on `kernels`, their
+    extractor trained with `training` ("preset": the preset's)."""
     with tempfile.TemporaryDirectory() as share:
         started = []
         for seed in range(1, runs + 1):
             Path(share, str(seed)).mkdir()
-            started.append(start(condition, seed, steps, Path(share, str(seed)), kernels))
+            started.append(start(condition, seed, steps, Path(share, str(seed)), kernels, training))
         return [finish(*s) for s in started]
 
 
@@ -217,23 +223,31 @@ def main() -> None:
     parser.add_argument(
         "--kernels", default="numpy", help="comma-separated eval.kernels, each condition on each in turn (numpy,numba)"
     )
+    parser.add_argument(
+        "--training", default="preset",
+        help="comma-separated features.training, crossed with --kernels (preset: the preset's; numpy-aefm,numba)",
+    )
     parser.add_argument("--eval-kernels", default="numpy", help=argparse.SUPPRESS)
+    parser.add_argument("--features-training", default="preset", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         child(args)
         return
-    kernels = args.kernels.split(",")
-    cells = [(c, k) for c in args.conditions.split(",") for k in kernels]
-    name = {(c, k): c if len(kernels) == 1 else f"{c} {k}" for c, k in cells}
+    kernels, trainings = args.kernels.split(","), args.training.split(",")
+    cells = [(c, k, t) for c in args.conditions.split(",") for k in kernels for t in trainings]
+    name = {
+        cell: " ".join([cell[0]] + [part for part, ways in zip(cell[1:], (kernels, trainings)) if len(ways) > 1])
+        for cell in cells
+    }
     results: dict[str, list[dict[str, float]]] = {name[cell]: [] for cell in cells}
     for round_ in range(args.rounds):
-        for condition, kernel in cells:
-            runs = measure(condition, args.steps, 1 if args.serial else 2, kernel)
-            results[name[condition, kernel]] += runs
+        for cell in cells:
+            runs = measure(cell[0], args.steps, 1 if args.serial else 2, *cell[1:])
+            results[name[cell]] += runs
             rates = ", ".join(f"{r['steps'] / r['wall_time']:,.0f} ({r['generation_rate']:,.0f})" for r in runs)
             walls = ", ".join(f"{r['wall']:.1f}" for r in runs)
             print(
-                f"round {round_ + 1} {name[condition, kernel]}: {rates} steps/s (generations'), wall {walls} s", flush=True
+                f"round {round_ + 1} {name[cell]}: {rates} steps/s (generations'), wall {walls} s", flush=True
             )
     setting = "one run at a time" if args.serial else "2 runs at once"
     print(f"\nwalker2d, {PRESET}, {args.steps:,} steps a run, 1 worker each, {setting}; shares of the wall time\n")

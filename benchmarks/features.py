@@ -1,9 +1,9 @@
 """Extractor training speed (not a test: prints numbers, asserts nothing): ms per minibatch update
 and training samples per second for AE, AE-FM, StS and FStS, with torch autograd and Adam (the
 reference, features.training = "torch") and with the numpy updates where evofeat has them
-(features.training = "numpy" for StS and FStS, "numpy-aefm" for AE-FM, and "numba-aefm" where numba
-is installed), in one run on one thread (torch's and numpy's BLAS), with the FLOP floor of an update at this machine's measured matmul
-speed. The variants of an extractor take turns, best of --rounds, so that a busy machine slows
+(features.training = "numpy" for StS and FStS, "numpy-aefm" for AE-FM, and where numba is
+installed "numba" for StS and FStS, "numba-aefm" for AE-FM), in one run on one thread (torch's and
+numpy's BLAS), with the FLOP floor of an update at this machine's measured matmul speed. The variants of an extractor take turns, best of --rounds, so that a busy machine slows
 them alike. With --before CHECKOUT, that checkout's StS/FStS numpy update (its
 features/sequence_update.py) takes its turn too: before and after in the same run. With --device
 cuda, torch's training on the GPU (features.device = "cuda") as well, against the CPU reference of
@@ -176,8 +176,9 @@ def main() -> None:
             variants["numpy before"] = ("before", "cpu")
         if kind in numpy_value:
             variants[numpy_value[kind]] = (numpy_value[kind], "cpu")
-        if kind == "AE-FM" and importlib.util.find_spec("numba") is not None:
-            variants["numba-aefm"] = ("numba-aefm", "cpu")
+        if kind in numpy_value and importlib.util.find_spec("numba") is not None:
+            compiled = "numba-aefm" if kind == "AE-FM" else "numba"  # "numba" compiles AE-FM as numba-aefm
+            variants[compiled] = (compiled, "cpu")
         times, samples = timed_variants(
             kind, variants, buffer, args.obs, args.act, args.hidden, args.updates, args.rounds, before
         )

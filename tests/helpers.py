@@ -158,11 +158,11 @@ FAKE_BUDGET = 1000
 
 def fake_run(
     folder, condition, seed, final, budget=FAKE_BUDGET, generations=4, mse=0.5, reached=1.0, counts="all", wall_times=None,
-    env="walker2d", settings=None,
+    env="walker2d", settings=None, best=None,
 ):
     """A run directory that got to `reached` of its budget (of `counts` steps, run.budget_counts),
-    its best fitness so far climbing linearly to `final`; `wall_times`: each generation's wall_time
-    (default 0); `settings`: more of them, {(section, key): value}."""
+    its best fitness so far climbing linearly to `final` (or best(generation)); `wall_times`: each
+    generation's wall_time (default 0); `settings`: more of them, {(section, key): value}."""
     settings = {("run", "condition"): condition, ("run", "seed"): seed, ("run", "steps"): budget, ("run", "env"): env,
                 **(settings or {})}
     config = load_config(None, {**settings, ("run", "budget_counts"): counts})
@@ -171,7 +171,7 @@ def fake_run(
     for g in range(1, generations + 1):
         steps = round(reached * budget * g / generations)
         row = {k: 0.0 for k in METRICS_COLUMNS}
-        row.update(generation=g, steps=steps, best_post_fitness=final * g / generations)
+        row.update(generation=g, steps=steps, best_post_fitness=final * g / generations if best is None else best(g))
         if wall_times is not None:
             row["wall_time"] = wall_times[g - 1]
         row.update({k: (mse * g if extractor else math.nan) for k in ("feature_mse_policy", "feature_mse_buffer")})

@@ -2,8 +2,9 @@
 
     python results/reproduction/refresh.py
 
-- every block `<!-- claims: FOLDER [FOLDER ...] -->` ... `<!-- /claims -->` of README.md and
-  docs/*.md becomes `evofeat report FOLDER [FOLDER ...] --claims` again;
+- every block `<!-- claims: FOLDER [FOLDER ...] [--at STEPS,...] -->` ... `<!-- /claims -->` of
+  README.md and docs/*.md becomes `evofeat report FOLDER [FOLDER ...] --claims [--at STEPS,...]`
+  again;
 - every block `<!-- treatments: FOLDER -->` ... `<!-- /treatments -->` becomes treatments.py's
   tables of FOLDER, every `<!-- seeds: FOLDER -->` block seeds.py's and every
   `<!-- walltimes: FOLDER -->` block walltimes.py's, and every `<!-- inputs: FOLDER FOLDER ... -->`
@@ -44,7 +45,9 @@ def _script(name: str):
 def block_text(kind: str, folders: str) -> str:
     """A block's text; a claims or inputs block may name several folders, the others one."""
     if kind == "claims":
-        return claims_table(*(REPO / folder for folder in folders.split()))
+        words = folders.split()
+        at = [int(b) for b in words.pop(words.index("--at") + 1).split(",")] if "--at" in words else []
+        return claims_table(*(REPO / folder for folder in words if folder != "--at"), at=at)
     if kind == "inputs":
         return inputs_table(*(REPO / folder for folder in folders.split()))
     if kind in ("treatments", "seeds"):

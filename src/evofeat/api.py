@@ -9,7 +9,7 @@ run keys, and `overrides` with "section.key" names, as `--set` takes them.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Union
@@ -475,18 +475,33 @@ def _listed(value: str | Iterable[Any] | None) -> str | list[Any] | None:
     return value if value is None or isinstance(value, str) else list(value)
 
 
-def claims_table(*paths: str | os.PathLike[str], allow_mixed: bool = False) -> str:
+def claims_table(
+    *paths: str | os.PathLike[str], allow_mixed: bool = False, at: Sequence[int] = ()
+) -> str:
     """The paper's claims (a)-(e) tested on the finished runs in `paths` (experiment folders,
     each analysed on its own, a claim's rows gathered from all and, with several, named by their
     folder's name), as a markdown table with one line per comparison and each claim's verdict
-    (docs/reproduction.md#the-claims)."""
-    from evofeat.analysis.claims import claims, claims_summary, merged
+    (docs/reproduction.md#the-claims). `at`: budgets (steps) at which to read the runs instead, a
+    longer run up to each (runs.as_of); then each claim's verdicts side by side, and each
+    budget's table."""
+    from evofeat.analysis.claims import claims, claims_by_budget, claims_summary, merged
     from evofeat.analysis.report import analyse
 
     if not paths:
         raise EvofeatError("claims_table needs at least one experiment folder")
-    found = [(Path(path).name, claims(analyse(path, allow_mixed).envs)) for path in paths]
-    return "\n".join(claims_summary(merged(found)))
+    if not at:
+        found = [(Path(path).name, claims(analyse(path, allow_mixed).envs)) for path in paths]
+        return "\n".join(claims_summary(merged(found)))
+    if bad := [b for b in at if b <= 0]:
+        raise EvofeatError(f"claims at {bad[0]:,} steps: a budget is a positive number of steps")
+    by_budget = {
+        budget: merged([(Path(path).name, claims(analyse(path, allow_mixed, at=budget).envs)) for path in paths])
+        for budget in dict.fromkeys(at)
+    }
+    lines = claims_by_budget(by_budget)
+    for budget, found in by_budget.items():
+        lines += ["", f"At {budget:,} steps:", "", *claims_summary(found)]
+    return "\n".join(lines)
 
 
 def inputs_table(*paths: str | os.PathLike[str], allow_mixed: bool = False) -> str:

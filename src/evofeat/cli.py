@@ -5,6 +5,7 @@ Bad input ends with one line on stderr naming the value and what is allowed, exi
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -429,12 +430,20 @@ def report(
             "--inputs", help="print only the input ablation (markdown): condition × input treatment, one factor per test"
         ),
     ] = False,
+    at: Annotated[
+        Optional[str],
+        typer.Option(
+            "--at", help="with --claims: the claims at these budgets, comma-separated steps (a longer run read up to each)"
+        ),
+    ] = None,
 ) -> None:
     """Figures (curves, mse), Mann–Whitney U tests and report.md / report.html of an experiment.
     With --claims, the claims table of one or more experiments (a main grid, extractor pairs,
     other environments): each folder is analysed on its own and a claim gathers their rows.
     With --inputs, the input ablation of the folders' runs: per environment, medians by condition
     × policy input treatment, and a test for each pair of cells that differ in one factor.
+    With --claims --at 1000000,2000000, the claims at each budget side by side: a run of a larger
+    budget is read up to each, as a run of that budget would have been.
 
     Example:
 
@@ -442,15 +451,20 @@ def report(
     evofeat report exps/quick --format png,pdf
     evofeat report exps/quick --claims
     evofeat report exps/paper exps/quick --claims
+    evofeat report exps/paper --claims --at 10000000,50000000
     evofeat report exps/quick exps/quick --inputs
     """
     from evofeat import api
 
     if claims and inputs:
         raise EvofeatError("--claims and --inputs print different tables: ask for one")
-    if claims or inputs:
-        table = api.claims_table if claims else api.inputs_table
-        typer.echo(table(*folders, allow_mixed=allow_mixed))
+    if at is not None and not claims:
+        raise EvofeatError("--at gives the claims at those budgets: add --claims")
+    if claims:
+        typer.echo(api.claims_table(*folders, allow_mixed=allow_mixed, at=_budgets(at) if at is not None else ()))
+        return
+    if inputs:
+        typer.echo(api.inputs_table(*folders, allow_mixed=allow_mixed))
         return
     if len(folders) > 1:
         raise EvofeatError(
@@ -459,6 +473,20 @@ def report(
         )
     for path in api.report(folders[0], out, formats=formats, allow_mixed=allow_mixed, x=x, mse_scale=mse_scale):
         console.print(f"wrote {path}", highlight=False)
+
+
+def _budgets(text: str) -> list[int]:
+    """--at's comma-separated step counts (1000000 or 1_000_000 or 1e6)."""
+    budgets = []
+    for part in text.split(","):
+        try:
+            value = float(part.strip().replace("_", ""))
+        except ValueError:
+            value = math.nan
+        if not (value.is_integer() and value > 0):
+            raise EvofeatError(f"--at {text!r}: {part.strip()!r} is not a number of steps (give e.g. 1000000,2000000)")
+        budgets.append(int(value))
+    return budgets
 
 
 def main() -> None:

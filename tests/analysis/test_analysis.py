@@ -308,3 +308,60 @@ def test_no_difference_is_found_only_where_a_difference_could_have_been(tmp_path
     d = {c.label: c for c in claims(analyse(tmp_path).envs)}["d"]
     assert [(r.env, r.a, r.b, r.verdict) for r in d.rows] == [("halfcheetah", "StS*", "EtE", verdict)]
     assert d.verdict == OPEN
+
+
+def test_a_run_taken_further_reads_at_its_first_budget_as_the_run_that_stopped_there(tmp_path):
+    """runs.as_of: a StS* run trained to 1,000 steps and resumed to 2,000 reads, at 1,000, as the
+    run of budget 1,000: the same rows but wall_time (the feature metrics too), finished, under
+    run.steps = 1,000; a run cannot be read at a budget above its own."""
+    import evofeat
+    from evofeat.rundir.runs import as_of
+    from helpers import CLOCK_COLUMNS, tiny_settings
+
+    features = {
+        "features.random_episodes": 10, "features.pretrain_epochs": 2, "features.continual_epochs": 1,
+        "features.hidden": 8, "features.replace_fraction": 0.05,
+    }
+    settings = {"out": tmp_path, "condition": "StS*", "backend": "serial", "progress": False,
+                "overrides": tiny_settings(**features)}
+    short = evofeat.train(steps=1000, **settings)
+    longer = evofeat.resume(evofeat.train(steps=1000, exist_ok="resume", **{**settings, "out": tmp_path / "b"}).path,
+                            steps=2000, progress=False)
+    read = as_of(read_run(longer.path), 1000)
+    stopped = read_run(short.path)
+    assert len(read_run(longer.path).metrics) > len(read.metrics) == len(stopped.metrics) >= 2
+    without_time = lambda rows: [{k: v for k, v in row.items() if k not in CLOCK_COLUMNS} for row in rows]
+    np.testing.assert_equal(without_time(read.metrics), without_time(stopped.metrics))
+    assert read.config.run.steps == 1000 and read.finished and read.status == "finished"
+    assert as_of(stopped, 2000) is None
+
+
+def test_claims_at_several_budgets_read_each_run_up_to_each(tmp_path):
+    """`evofeat report --claims --at`: StS* pulls away from StS only late (tied at the first
+    budget, every run above at the last), so (a) is open at the first budget and supported at the
+    last; a folder of a smaller budget tests nothing at a larger one; bad budgets are named."""
+    from helpers import evofeat
+
+    main, pairs = tmp_path / "main", tmp_path / "pairs"
+    for seed in range(1, 6):
+        fake_run(main, "StS", seed, final=10.0 + seed, budget=4000)
+        # StS's best so far up to 2,000 steps (generation 2 of 4), then far above it
+        late = lambda g, seed=seed: (10.0 + seed) * g / 4 if g <= 2 else (100.0 + seed) * g / 4
+        fake_run(main, "StS*", seed, final=100.0 + seed, budget=4000, best=late)
+        fake_run(pairs, "AE", seed, final=1.0 + seed, budget=2000)
+        fake_run(pairs, "AE*", seed, final=10.0 + seed, budget=2000)
+    result = evofeat("report", main, pairs, "--claims", "--at", "2000,4000")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[0] == "| claim | at 2,000 steps | at 4,000 steps |"
+    a = next(line for line in lines if line.startswith("| (a) "))
+    assert a.endswith("| not supported at this budget (1 of 2 at p < 0.01) | supported (1 of 1 at p < 0.01) |"), a
+    at_first = lines[lines.index("At 2,000 steps:") : lines.index("At 4,000 steps:")]
+    assert any("StS\\* vs StS, final fitness (walker2d, main) | 6.5 vs 6.5 |" in line for line in at_first)
+    assert any("AE\\* vs AE, final fitness (walker2d, pairs) | 13 vs 4 |" in line for line in at_first)
+    at_last = lines[lines.index("At 4,000 steps:") :]
+    assert not any("(walker2d, pairs)" in line for line in at_last)
+    assert any("StS\\* vs StS, final fitness (walker2d, main) | 103 vs 13 |" in line and "| 4,000 |" in line for line in at_last)
+
+    assert_one_line_error(evofeat("report", main, "--claims", "--at", "2000,lots"), "'lots' is not a number of steps")
+    assert_one_line_error(evofeat("report", main, "--at", "2000"), "add --claims")

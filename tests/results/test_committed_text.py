@@ -45,8 +45,9 @@ def test_each_claims_table_has_the_command_that_gives_it_on_its_page(page):
     text = page.read_text()
     words = " ".join(text.split())  # a command may wrap across lines
     for m in load_refresh().BLOCK.finditer(text):
-        if m[2] == "claims":
-            assert f"evofeat report {m[3]} --claims" in words
+        if m[2] == "claims":  # FOLDER ... [--at STEPS,...]: the command puts --claims before --at
+            folders, at, budgets = m[3].partition(" --at ")
+            assert f"evofeat report {folders} --claims{at}{budgets}" in words
 
 
 def test_a_new_empty_block_is_filled_without_taking_the_text_after_it():

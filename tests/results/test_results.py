@@ -68,3 +68,42 @@ def test_committed_run_is_recomputed_by_todays_code(tmp_path, run):
     # the committed file's columns: a column added since (feature_drift) was not computed then
     columns = (run / "metrics.csv").read_text().partition("\n")[0].split(",")
     assert without_clock(again.read_metrics(), columns) == without_clock(committed, columns)
+
+
+def runs_taken_further() -> list[tuple[Path, Path]]:
+    """Pairs of committed runs, the same run at two budgets (a grid taken further into a folder of
+    its own, as walker2d-main-1e7 takes walker2d-main): the same run name and the same settings
+    but run.steps and run.out, the smaller budget first."""
+    from evofeat.config import load_config
+
+    def settings(run: Path) -> str:
+        config = load_config(run / "config.toml")
+        return config.model_copy(update={"run": config.run.model_copy(update={"steps": 0, "out": ""})}).model_dump_json()
+
+    runs = sorted(config.parent for config in RESULTS.glob("**/config.toml"))
+    by_name: dict[str, list[Path]] = {}
+    for run in runs:
+        by_name.setdefault(run.name, []).append(run)
+    pairs = []
+    for same_name in by_name.values():
+        for i, a in enumerate(same_name):
+            for b in same_name[i + 1 :]:
+                budgets = [load_config(r / "config.toml").run.steps for r in (a, b)]
+                if budgets[0] != budgets[1] and settings(a) == settings(b):
+                    pairs.append((a, b) if budgets[0] < budgets[1] else (b, a))
+    return pairs
+
+
+@pytest.mark.parametrize(
+    ("shorter", "longer"), runs_taken_further(), ids=lambda p: str(p.relative_to(RESULTS)) if isinstance(p, Path) else p
+)
+def test_a_run_taken_further_keeps_its_committed_rows(shorter, longer):
+    """Part 3 of the reproduction goes on from the committed runs: the longer run, read at the
+    shorter one's budget (rundir.runs.as_of, what `report --claims --at` reads), is the committed
+    shorter run row for row, clock columns aside."""
+    from evofeat.rundir.runs import as_of, read_run
+
+    short, long = read_run(shorter), read_run(longer)
+    read = as_of(long, short.config.run.steps)
+    columns = list(short.metrics[0])
+    assert without_clock(read.metrics, columns) == without_clock(short.metrics, columns)

@@ -171,6 +171,27 @@ def markdown_escaped(text: str) -> str:
     return text.replace("*", "\\*")
 
 
+def claims_by_budget(by_budget: dict[int, list[Claim]]) -> list[str]:
+    """Each claim's verdict at each budget side by side (the claims of the runs read at each,
+    runs.as_of), with how many of its comparisons reach p < 0.01: how a verdict moves with the
+    budget."""
+    budgets = list(by_budget)
+    lines = [
+        "| claim | " + " | ".join(f"at {b:,} steps" for b in budgets) + " |",
+        "|---|" + "---|" * len(budgets),
+    ]
+    for i, claim in enumerate(by_budget[budgets[0]]):
+        cells = []
+        for b in budgets:
+            found = by_budget[b][i]
+            reached = sum(row.test.p < ALPHA for row in found.rows)
+            cells.append(
+                f"{found.verdict} ({reached} of {len(found.rows)} at p < {ALPHA})" if found.rows else found.verdict
+            )
+        lines.append(f"| ({claim.label}) {markdown_escaped(claim.text)} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def claims_summary(found: list[Claim]) -> list[str]:
     """The claims table of `evofeat report --claims` (and the README's): one line per comparison,
     the claim's verdict on its first line, every claim listed even where no run can test it."""

@@ -24,7 +24,7 @@ from evofeat.analysis.statistics import ALPHA, Comparison, bootstrap_mean_band, 
 from evofeat.config import CONDITIONS, Condition, differences, results_neutral
 from evofeat.errors import EvofeatError
 from evofeat.messages import count
-from evofeat.rundir.runs import RunState, read_runs
+from evofeat.rundir.runs import RunState, as_of, read_runs
 
 CONFIDENCE = 0.9  # the paper's band: 90% bootstrap confidence interval of the mean
 # fewer runs than this get no band: their figure draws the runs themselves (a bootstrap of 2 to 4
@@ -161,12 +161,18 @@ def refuse_mixed(folder: str | os.PathLike[str], runs: list[RunState]) -> None:
             )
 
 
-def analyse(folder: str | os.PathLike[str], allow_mixed: bool = False, x: str = "steps") -> Report:
+def analyse(folder: str | os.PathLike[str], allow_mixed: bool = False, x: str = "steps", at: int | None = None) -> Report:
     """Every figure's data and every test of the experiment in `folder`; `x` is a key of X_AXES.
-    `allow_mixed` accepts a condition's runs with different budgets or settings as one sample."""
+    `allow_mixed` accepts a condition's runs with different budgets or settings as one sample.
+    `at`: the runs as runs of that budget would read (runs.as_of; a folder none of whose runs has
+    that budget or more gives a report without environments)."""
     if x not in X_AXES:
         raise EvofeatError(f"unknown x axis {x!r}: use one of {', '.join(X_AXES)}")
     runs = read_runs(folder)
+    if at is not None:
+        runs = [r for r in (as_of(run, at) for run in runs) if r is not None]
+        if not runs:
+            return Report(Path(folder), [], unfinished=[], failed=[])
     envs = list(dict.fromkeys(r.config.run.env for r in runs))
     if not allow_mixed:
         refuse_mixed(folder, runs)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from evofeat.config import CONDITIONS, Config
@@ -64,6 +64,21 @@ class RunState:
         if self.error is not None:
             return "failed"
         return "unfinished" if self.metrics else "not started"
+
+
+def as_of(run: RunState, steps: int) -> RunState | None:
+    """The run as a run of budget `steps` reads: its rows up to the first generation at or past
+    `steps`, under its config with run.steps = `steps`. A run ends after the generation that
+    reaches its budget, and what a generation computes does not depend on the budget, so a longer
+    run read so is the shorter run row for row, wall_time aside (tests/analysis holds a resumed
+    run to it): one grid taken further gives the claims at each budget it passed. None where the
+    run's budget is smaller than `steps`: it cannot speak for that budget."""
+    if run.config.run.steps < steps:
+        return None
+    end = next((i + 1 for i, row in enumerate(run.metrics) if row["steps"] >= steps), len(run.metrics))
+    config = run.config.model_copy(update={"run": run.config.run.model_copy(update={"steps": steps})})
+    reached = run.metrics[:end] and run.metrics[end - 1]["steps"] >= steps
+    return replace(run, config=config, metrics=run.metrics[:end], holder=None if reached else run.holder)
 
 
 def read_run(path: Path) -> RunState:

@@ -524,10 +524,12 @@ def report(
     allow_mixed: bool = False,
     x: str = "steps",
     mse_scale: str = "auto",
+    marks: Sequence[int] = (),
 ) -> list[Path]:
     """Figures (in each of `formats`: png, pdf, svg), Mann–Whitney U tests, report.md and
     report.html of the experiment in `path`, written to `out` (default: PATH/report).
-    `mse_scale`: the MSE figure's axis, log, linear or auto (log where the values span decades)."""
+    `mse_scale`: the MSE figure's axis, log, linear or auto (log where the values span decades).
+    `marks`: steps drawn as dashed lines on the curves (an earlier budget of a grid taken further)."""
     from evofeat.analysis.report import write_report
 
     scales = {"auto": None, "log": True, "linear": False}
@@ -536,5 +538,5 @@ def report(
     chosen = formats.split(",") if isinstance(formats, str) else list(formats)
     return write_report(
         path, out if out is not None else Path(path) / "report", allow_mixed=allow_mixed, x=x, formats=chosen,
-        mse_log=scales[mse_scale],
+        mse_log=scales[mse_scale], marks=marks,
     )

@@ -433,7 +433,9 @@ def report(
     at: Annotated[
         Optional[str],
         typer.Option(
-            "--at", help="with --claims: the claims at these budgets, comma-separated steps (a longer run read up to each)"
+            "--at",
+            help="budgets, comma-separated steps: with --claims the claims at each (a longer run read up to each), "
+            "else dashed lines there on the curves",
         ),
     ] = None,
 ) -> None:
@@ -443,7 +445,8 @@ def report(
     With --inputs, the input ablation of the folders' runs: per environment, medians by condition
     × policy input treatment, and a test for each pair of cells that differ in one factor.
     With --claims --at 1000000,2000000, the claims at each budget side by side: a run of a larger
-    budget is read up to each, as a run of that budget would have been.
+    budget is read up to each, as a run of that budget would have been. Without --claims, --at
+    marks those steps on the curves.
 
     Example:
 
@@ -452,14 +455,15 @@ def report(
     evofeat report exps/quick --claims
     evofeat report exps/paper exps/quick --claims
     evofeat report exps/paper --claims --at 10000000,50000000
+    evofeat report exps/paper --at 10000000
     evofeat report exps/quick exps/quick --inputs
     """
     from evofeat import api
 
     if claims and inputs:
         raise EvofeatError("--claims and --inputs print different tables: ask for one")
-    if at is not None and not claims:
-        raise EvofeatError("--at gives the claims at those budgets: add --claims")
+    if at is not None and inputs:
+        raise EvofeatError("--at gives the claims at those budgets (with --claims) or marks them on the curves, not --inputs")
     if claims:
         typer.echo(api.claims_table(*folders, allow_mixed=allow_mixed, at=_budgets(at) if at is not None else ()))
         return
@@ -471,7 +475,8 @@ def report(
             f"report writes one folder's report, got {len(folders)} folders: give one, or add --claims or --inputs "
             "for their tables"
         )
-    for path in api.report(folders[0], out, formats=formats, allow_mixed=allow_mixed, x=x, mse_scale=mse_scale):
+    marks = _budgets(at) if at is not None else ()
+    for path in api.report(folders[0], out, formats=formats, allow_mixed=allow_mixed, x=x, mse_scale=mse_scale, marks=marks):
         console.print(f"wrote {path}", highlight=False)
 
 

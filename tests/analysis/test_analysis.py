@@ -364,4 +364,23 @@ def test_claims_at_several_budgets_read_each_run_up_to_each(tmp_path):
     assert any("StS\\* vs StS, final fitness (walker2d, main) | 103 vs 13 |" in line and "| 4,000 |" in line for line in at_last)
 
     assert_one_line_error(evofeat("report", main, "--claims", "--at", "2000,lots"), "'lots' is not a number of steps")
-    assert_one_line_error(evofeat("report", main, "--at", "2000"), "add --claims")
+    assert_one_line_error(evofeat("report", main, main, "--inputs", "--at", "2000"), "not --inputs")
+
+
+def test_at_without_claims_marks_those_steps_on_every_curves_panel(tmp_path):
+    """`evofeat report --at 2000`: a grid taken further shows where its earlier budget ended."""
+    from evofeat.analysis.figures import curves_figure
+    from helpers import evofeat
+
+    for seed in range(1, 4):
+        fake_run(tmp_path, "StS", seed, final=10.0 + seed, budget=4000)
+        fake_run(tmp_path, "StS*", seed, final=20.0 + seed, budget=4000)
+    env = analyse(tmp_path).envs[0]
+    figure = curves_figure(env.env, env.grid, env.bands, env.curves, 0.9, env.xlabel, marks=[2000])
+    assert len(figure.axes) == 2
+    for ax in figure.axes:
+        vertical = [line for line in ax.lines if np.array_equal(line.get_xdata(), [2000, 2000])]
+        assert len(vertical) == 1 and any(t.get_text() == "2,000" for t in ax.texts)
+    result = evofeat("report", tmp_path, "--at", "2000", "--out", tmp_path / "marked")
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "marked" / "curves-walker2d.png").is_file()

@@ -51,8 +51,9 @@ def draw_curves(
     confidence: float,
     path: Path,
     xlabel: str = "environment steps",
+    marks: Sequence[int] = (),
 ) -> None:
-    _save(curves_figure(env, grid, bands, runs, confidence, xlabel), path)
+    _save(curves_figure(env, grid, bands, runs, confidence, xlabel, marks), path)
 
 
 def draw_mse(
@@ -77,12 +78,13 @@ def _save(fig: Any, path: Path) -> None:
 
 
 def curves_figure(
-    env: str, grid: np.ndarray, bands: dict[str, Band], runs: dict[str, np.ndarray], confidence: float, xlabel: str
+    env: str, grid: np.ndarray, bands: dict[str, Band], runs: dict[str, np.ndarray], confidence: float, xlabel: str,
+    marks: Sequence[int] = (),
 ) -> Any:
     """One panel per group of curve_panels, on one y axis so panels compare at a glance. A
     condition with a band (non-NaN low and high) is drawn as its mean and band; one without (too
     few runs for a bootstrap band, see analysis.report) as its mean and each of its `runs`
-    (runs × grid), thin."""
+    (runs × grid), thin. `marks`: x values (earlier budgets, say) drawn as dashed vertical lines."""
     plt = _pyplot()
     panels = curve_panels(list(bands))
     fig, axes = plt.subplots(
@@ -99,6 +101,10 @@ def curves_figure(
                     ax.plot(grid, curve, color=_color(condition), linewidth=0.7, alpha=0.45)
                 label = f"{condition} (n={len(runs[condition])}: the runs, too few for a band)"
             ax.plot(grid, mean, color=_color(condition), label=label, linewidth=1.5)
+        for mark in marks:
+            ax.axvline(mark, color="0.35", linestyle="--", linewidth=0.9)
+            ax.annotate(f"{mark:,}", (mark, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -3),
+                        textcoords="offset points", ha="left", va="top", fontsize=7, color="0.35")
         ax.set_ylabel("best fitness so far")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper left", fontsize=8)

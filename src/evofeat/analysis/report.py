@@ -12,7 +12,7 @@ from __future__ import annotations
 import base64
 import itertools
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -367,10 +367,11 @@ def write_report(
     x: str = "steps",
     formats: list[str] | None = None,
     mse_log: bool | None = None,
+    marks: Sequence[int] = (),
 ) -> list[Path]:
     """Figures (in each of `formats`, default png), report.md and report.html of the experiment
     in `folder`, written to `out`. `mse_log`: the MSE axis logarithmic (True), linear (False), or
-    logarithmic where the values span decades (None)."""
+    logarithmic where the values span decades (None). `marks`: steps marked on the curves."""
     chosen = check_formats(formats or ["png"])
     report = analyse(folder, allow_mixed, x)
     out = Path(out)
@@ -379,7 +380,7 @@ def write_report(
     for env in report.envs:
         for fmt in chosen:
             curves = out / curves_file(env.env, fmt)
-            draw_curves(env.env, env.grid, env.bands, env.curves, CONFIDENCE, curves, env.xlabel)
+            draw_curves(env.env, env.grid, env.bands, env.curves, CONFIDENCE, curves, env.xlabel, marks)
             written.append(curves)
             if env.mse:
                 draw_mse(env.env, list(STAGES), env.mse, out / mse_file(env.env, fmt), mse_log)

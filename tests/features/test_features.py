@@ -453,3 +453,32 @@ def test_a_compiled_update_repeats_itself_and_is_not_numpys(kind, compiled, nump
     for key, value in a.state_dict().items():
         np.testing.assert_array_equal(value, b.state_dict()[key], err_msg=key)
     assert not np.array_equal(a.export().arrays[weight], numpy_trained.export().arrays[weight])
+
+
+@NEEDS_NUMBA
+def test_the_compiled_adam_step_is_flat_adams_bit_for_bit():
+    """adam_compiled.CompiledAdam (the compiled updates' optimiser) against FlatAdam over 300
+    steps of gradients from 1e-6 to 10 in scale: the same weights and moments, bit for bit, from
+    a torch Adam state already under way; so the compiled updates keep the numbers they had."""
+    from evofeat.features.adam_compiled import CompiledAdam
+    from evofeat.features.models import SequenceToSequence
+    from evofeat.features.sequence_update import FlatAdam
+
+    def made(cls):
+        torch.manual_seed(0)
+        model = SequenceToSequence(OBS, 16)
+        optimizer = torch.optim.Adam(model.parameters(), lr=3e-3, betas=(0.8, 0.95), eps=1e-7)
+        model(torch.zeros(2, 5, OBS)).sum().backward()
+        optimizer.step()  # moments and a step count to take over
+        return cls(model, optimizer)
+
+    flat, compiled = made(FlatAdam), made(CompiledAdam)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        grads = (rng.normal(size=flat.grads.size) * 10.0 ** rng.integers(-6, 2)).astype(np.float32)
+        flat.grads[:], compiled.grads[:] = grads, grads
+        flat.step()
+        compiled.step()
+    for a, b in ((flat.values, compiled.values), (flat.exp_avg, compiled.exp_avg), (flat.exp_avg_sq, compiled.exp_avg_sq)):
+        np.testing.assert_array_equal(a, b)
+    assert compiled.step_count == flat.step_count == 301

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from evofeat.features.adam_compiled import CompiledAdam
 from evofeat.features.forward_model_update import ForwardModelUpdate, _Workspace
 from evofeat.features.models import AutoEncoderForwardModel
 from evofeat.nets.numba_support import compiled_training, njit, require_numba, tanh
@@ -73,7 +74,10 @@ def _backward(w_back, e, dh_dc, q_f, dgate_o, dgate_ifg):
 
 
 class CompiledForwardModelUpdate(ForwardModelUpdate):
-    """ForwardModelUpdate whose recurrence steps are the compiled `_forward` and `_backward`."""
+    """ForwardModelUpdate whose recurrence steps are the compiled `_forward` and `_backward`, and
+    whose Adam step is compiled too (the same numbers)."""
+
+    adam_class = CompiledAdam
 
     def __init__(self, model: AutoEncoderForwardModel, optimizer: torch.optim.Adam, training: str) -> None:
         require_numba(*compiled_training(training))

@@ -99,8 +99,10 @@ class _Workspace:
 class ForwardModelUpdate:
     """Minibatch updates of an AutoEncoderForwardModel with its torch Adam optimiser, in numpy."""
 
+    adam_class = FlatAdam  # (adam_compiled: the same numbers, compiled)
+
     def __init__(self, model: AutoEncoderForwardModel, optimizer: torch.optim.Adam) -> None:
-        self.adam = FlatAdam(model, optimizer)
+        self.adam = self.adam_class(model, optimizer)
         view = lambda p: p.detach().numpy()
         ae, lstm = model.ae, model.lstm
         self.enc_w, self.enc_b = view(ae.encoder.weight), view(ae.encoder.bias)  # (H, obs)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from evofeat.features.adam_compiled import CompiledAdam
 from evofeat.features.models import SequenceToSequence
 from evofeat.features.sequence_update import SequenceUpdate, _LSTMWeights, _Recurrence
 from evofeat.nets.numba_support import compiled_training, njit, require_numba, tanh_float32
@@ -124,6 +125,7 @@ class CompiledSequenceUpdate(SequenceUpdate):
     """SequenceUpdate whose LSTM steps are compiled (needs evofeat[numba])."""
 
     recurrence = _CompiledRecurrence
+    adam_class = CompiledAdam
 
     def __init__(self, model: SequenceToSequence, optimizer: torch.optim.Adam, training: str) -> None:
         require_numba(*compiled_training(training))

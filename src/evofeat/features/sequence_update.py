@@ -235,9 +235,10 @@ class SequenceUpdate:
     """Minibatch updates of a SequenceToSequence model with its torch Adam optimiser, in numpy."""
 
     recurrence = _Recurrence  # the LSTMs' steps forward and back (sequence_compiled: compiled)
+    adam_class = FlatAdam  # (adam_compiled: the same numbers, compiled)
 
     def __init__(self, model: SequenceToSequence, optimizer: torch.optim.Adam) -> None:
-        self.adam = FlatAdam(model, optimizer)
+        self.adam = self.adam_class(model, optimizer)
         self.encoder = _LSTMWeights(model.encoder)
         self.decoder = _LSTMWeights(model.decoder)
         self.out_w = model.output.weight.detach().numpy()  # (obs, H)

@@ -409,7 +409,7 @@ def status(folder: Annotated[Path, typer.Argument(help="experiment folder, or on
 
 @app.command()
 def report(
-    folders: Annotated[list[Path], typer.Argument(help="experiment folder (several only with --claims)", show_default=False)],
+    folders: Annotated[list[Path], typer.Argument(help="experiment folder (several only with --claims or --inputs)", show_default=False)],
     out: Annotated[Optional[Path], typer.Option(help="report folder (default: FOLDER/report)")] = None,
     allow_mixed: Annotated[
         bool, typer.Option(help="accept a condition's runs with different budgets or settings as one sample")

@@ -489,15 +489,15 @@ def claims_table(
 
     if not paths:
         raise EvofeatError("claims_table needs at least one experiment folder")
-    if not at:
-        found = [(Path(path).name, claims(analyse(path, allow_mixed).envs)) for path in paths]
-        return "\n".join(claims_summary(merged(found)))
     if bad := [b for b in at if b <= 0]:
         raise EvofeatError(f"claims at {bad[0]:,} steps: a budget is a positive number of steps")
-    by_budget = {
-        budget: merged([(Path(path).name, claims(analyse(path, allow_mixed, at=budget).envs)) for path in paths])
-        for budget in dict.fromkeys(at)
-    }
+
+    def found_at(budget: int | None) -> list:
+        return merged([(Path(path).name, claims(analyse(path, allow_mixed, at=budget).envs)) for path in paths])
+
+    if not at:
+        return "\n".join(claims_summary(found_at(None)))
+    by_budget = {budget: found_at(budget) for budget in dict.fromkeys(at)}
     lines = claims_by_budget(by_budget)
     for budget, found in by_budget.items():
         lines += ["", f"At {budget:,} steps:", "", *claims_summary(found)]

@@ -231,9 +231,6 @@ class LogSection(_Section):
     tensorboard: bool = Field(False, description="write every metrics column to RUN/tb/ (needs evofeat[tb])")
 
 
-COMPILED_TRAININGS = ("numba-aefm", "numba")  # the features.training values that compile an update with numba
-
-
 class FeaturesSection(_Section):
     """Feature learning (DESIGN §4–5); ignored by EtE."""
 

@@ -18,12 +18,12 @@ from evofeat.nets.numba_support import njit
 
 
 @njit
-def _adam_step(values, grads, m, v, keep_m, keep_v, debias_v, eps, step_size):
+def _adam_step(values, grads, m, v, keep_m, beta2, keep_v, debias_v, eps, step_size):
     """FlatAdam.step's arithmetic per parameter; the constants are float32, as numpy's are."""
     for k in range(values.size):
         g = grads[k]
         mk = m[k] + (g - m[k]) * keep_m
-        vk = v[k] * keep_v[0] + (g * g) * keep_v[1]
+        vk = v[k] * beta2 + (g * g) * keep_v
         m[k], v[k] = mk, vk
         values[k] -= mk / (np.sqrt(vk) / debias_v + eps) * step_size
 
@@ -33,7 +33,7 @@ class CompiledAdam(FlatAdam):
         beta1, beta2 = self.group["betas"]
         self.step_count += 1
         _adam_step(
-            self.values, self.grads, self.exp_avg, self.exp_avg_sq, np.float32(1.0 - beta1),
-            np.array([beta2, 1.0 - beta2], np.float32), np.float32(math.sqrt(1.0 - beta2**self.step_count)),
+            self.values, self.grads, self.exp_avg, self.exp_avg_sq, np.float32(1.0 - beta1), np.float32(beta2),
+            np.float32(1.0 - beta2), np.float32(math.sqrt(1.0 - beta2**self.step_count)),
             np.float32(self.group["eps"]), np.float32(self.group["lr"] / (1.0 - beta1**self.step_count)),
         )

@@ -8,8 +8,9 @@ derivatives: most of an update (docs/benchmarks.md#feature-training). Here each 
 LSTM is one compiled call: the recurrent product is BLAS's gemm as before (numba's np.dot), and
 everything elementwise around it is one loop over the step's units, the gates' derivatives
 computed where they are used instead of stored. The arithmetic is float32 as in numpy and torch,
-but tanh and the sigmoids are evaluated in float64 and rounded, and W_hh's gradient is summed in
-another order, so the numbers are torch's to float32 rounding, not numpy's bits.
+but tanh and the sigmoids are numba_support.tanh_float32 (a rational function, within 6 ulp) and
+W_hh's gradient is summed in another order, so the numbers are torch's to float32 rounding, not
+numpy's bits.
 """
 
 from __future__ import annotations

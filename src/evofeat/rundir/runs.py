@@ -77,7 +77,7 @@ def as_of(run: RunState, steps: int) -> RunState | None:
         return None
     end = next((i + 1 for i, row in enumerate(run.metrics) if row["steps"] >= steps), len(run.metrics))
     config = run.config.model_copy(update={"run": run.config.run.model_copy(update={"steps": steps})})
-    reached = run.metrics[:end] and run.metrics[end - 1]["steps"] >= steps
+    reached = end > 0 and run.metrics[end - 1]["steps"] >= steps
     return replace(run, config=config, metrics=run.metrics[:end], holder=None if reached else run.holder)
 
 

@@ -7,8 +7,9 @@ from __future__ import annotations
 import torch
 from threadpoolctl import threadpool_limits
 
-from evofeat.config import COMPILED_TRAININGS, Config, FeaturesSection
+from evofeat.config import Config, FeaturesSection
 from evofeat.envs.make import env_dimensions
+from evofeat.features.extractors import COMPILED_TRAINING
 from evofeat.errors import EvofeatError
 from evofeat.rollout.batch import EvaluatorSpec
 from evofeat.training.tb_log import check_tensorboard
@@ -35,7 +36,7 @@ def check_runnable(config: Config) -> tuple[int, int]:
         check_tensorboard()
     wants_numba = config.eval.kernels == "numba"
     training = config.features.training
-    wants_compiled_training = training in COMPILED_TRAININGS and config.condition.uses_extractor
+    wants_compiled_training = training in COMPILED_TRAINING and config.condition.uses_extractor
     if wants_numba or wants_compiled_training:  # numba's import alone takes most of a second: only when asked for
         from evofeat.nets.numba_support import compiled_training, require_numba
 

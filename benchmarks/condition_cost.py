@@ -30,7 +30,9 @@ time, less the timed calls inside it):
 steps/s counts every environment step (steps_es + steps_post + steps_features of metrics.csv's
 last row) over the metrics' wall_time; generations' steps/s leaves out the random dataset and the
 pre-training (their steps and time), as a paper-length run, whose generations outweigh them,
-would. The shares are of the whole `evofeat.train` call. The timers assume one thread in the
+would. The shares are of the whole `evofeat.train` call. A second table gives the parts per
+environment step the workers took (physics_share's physics, env and reset apart), with the
+steps per episode, since conditions whose walkers fall at other rates pay other resets. The timers assume one thread in the
 driver (features.overlap off, as in the preset).
 
     python benchmarks/condition_cost.py --steps 20000 --rounds 2
@@ -169,6 +171,10 @@ def finish(process, folders: dict[str, Path]) -> dict[str, float]:
     result["idle"] = sum(w["wait"] for w in workers)
     result["kernels"] = sum(w["kernels"] for w in workers)
     result["step"] = sum(w["total"] for w in workers) - result["idle"] - result["kernels"]
+    for part in ("physics", "env", "reset"):
+        result[f"worker {part}"] = sum(w[part] for w in workers)
+    result["env steps"] = sum(w["calls"]["env"] for w in workers)
+    result["episodes"] = sum(w["calls"]["reset"] for w in workers)
     return result
 
 
@@ -207,6 +213,34 @@ def table(results: dict[str, list[dict[str, float]]]) -> str:
             f"| {condition} | {len(runs)} | {generations:.0f} | {rate[condition]:,.0f} | {ratio} | "
             f"{generation_rate[condition]:,.0f} | {generation_ratio} | {wall:.1f} | "
             + " | ".join(f"{s:.3f}" for s in shares) + " |"
+        )
+    return "\n".join(lines)
+
+
+def per_step_table(results: dict[str, list[dict[str, float]]]) -> str:
+    """Markdown: each part's microseconds per environment step the workers took (env.step's calls),
+    so that conditions whose runs walk, fall and reset at different rates compare part by part.
+    `evaluator` is the workers' time less the physics, the env, its resets, the kernels and the
+    wait: the policy, the rows and the pipes; `driver` is the driver's own time (the call's wall
+    time less `backend`, where it waits for the workers)."""
+    columns = ("physics", "env", "reset", "kernels", "evaluator", "idle", "driver")
+    lines = [
+        "| condition | env steps | steps/episode | " + " | ".join(f"{c} µs" for c in columns) + " | µs/step |",
+        "|---|---|---|" + "---|" * (len(columns) + 1),
+    ]
+    for condition, runs in results.items():
+        steps = sum(r["env steps"] for r in runs)
+        parts = {
+            "physics": sum(r["worker physics"] for r in runs), "env": sum(r["worker env"] for r in runs),
+            "reset": sum(r["worker reset"] for r in runs), "kernels": sum(r["kernels"] for r in runs),
+            "idle": sum(r["idle"] for r in runs), "driver": sum(r["wall"] - r["backend"] for r in runs),
+        }
+        parts["evaluator"] = sum(r["step"] for r in runs) - parts["physics"] - parts["env"] - parts["reset"]
+        per_step = {c: 1e6 * parts[c] / steps for c in columns}
+        lines.append(
+            f"| {condition} | {steps / len(runs):,.0f} | {steps / sum(r['episodes'] for r in runs):.1f} | "
+            + " | ".join(f"{per_step[c]:.1f}" for c in columns)
+            + f" | {1e6 * sum(r['wall'] for r in runs) / steps:.1f} |"
         )
     return "\n".join(lines)
 
@@ -252,6 +286,8 @@ def main() -> None:
     setting = "one run at a time" if args.serial else "2 runs at once"
     print(f"\nwalker2d, {PRESET}, {args.steps:,} steps a run, 1 worker each, {setting}; shares of the wall time\n")
     print(table(results))
+    print("\nper environment step of the workers, µs (µs/step: the wall time over them)\n")
+    print(per_step_table(results))
 
 
 if __name__ == "__main__":

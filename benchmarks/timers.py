@@ -22,7 +22,7 @@ HERE = Path(__file__).resolve().parent
 
 
 class Timers:
-    """Seconds spent in wrapped functions, by part.
+    """Seconds spent in wrapped functions, and their calls, by part.
 
     `less` parts timed inside a wrapped call are subtracted from its own part (the env's step less
     the physics within it). With `nested=True` every wrapped call inside another counts for its own
@@ -32,6 +32,7 @@ class Timers:
     def __init__(self, parts: Iterable[str], nested: bool = False) -> None:
         self.clock = time.perf_counter
         self.sums = dict.fromkeys(parts, 0.0)
+        self.calls = dict.fromkeys(self.sums, 0)
         self.started = self.clock()
         self._nested = nested
         self._inner = [0.0]  # per open call: seconds of the timed calls inside it (nested)
@@ -39,7 +40,7 @@ class Timers:
 
     def wrap(self, function: Callable, part: str, less: Iterable[str] = (), whole: bool = False) -> Callable:
         less = tuple(less)
-        sums, clock = self.sums, self.clock
+        sums, calls, clock = self.sums, self.calls, self.clock
 
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             if self._whole:
@@ -59,6 +60,7 @@ class Timers:
                     own -= self._inner.pop()
                     self._inner[-1] += elapsed
                 sums[part] += own
+                calls[part] += 1
 
         return wrapper
 
@@ -67,8 +69,9 @@ class Timers:
         setattr(owner, name, self.wrap(getattr(owner, name), part, less, whole))
 
     def dump(self, out_dir: str | os.PathLike[str], **extra: float) -> None:
-        """The sums, the time since the timers started and the process's CPU time, to out_dir/<pid>.json."""
-        record = dict(self.sums, total=self.clock() - self.started, cpu=time.process_time(), **extra)
+        """The sums, the time since the timers started, the process's CPU time and the calls (as
+        `calls`, by part), to out_dir/<pid>.json."""
+        record = dict(self.sums, total=self.clock() - self.started, cpu=time.process_time(), calls=self.calls, **extra)
         Path(out_dir, f"{os.getpid()}.json").write_text(json.dumps(record))
 
 

@@ -131,6 +131,8 @@ def test_a_missing_numba_is_named_before_the_run_starts(monkeypatch, tiny_config
     with pytest.raises(EvofeatError, match=r"features.training = 'numba' needs numba: .* features.training = 'numpy-aefm'"):
         check_runnable(tiny_config(run__condition="StS*", features__training="numba"))
     check_runnable(tiny_config(features__training="numba-aefm"))  # EtE trains no extractor
+    check_runnable(tiny_config(run__condition="StS*", features__training="numba-aefm"))  # StS's update is numpy's there
+    check_runnable(tiny_config(run__condition="AE*", features__training="numba"))  # AE's update is torch's
 
 
 @pytest.mark.parametrize(("condition", "training"), [("StS*", "numpy-aefm"), ("AE-FM*", "numpy-aefm"), ("StS*", "numba")])

@@ -36,7 +36,8 @@ def check_runnable(config: Config) -> tuple[int, int]:
         check_tensorboard()
     wants_numba = config.eval.kernels == "numba"
     training = config.features.training
-    wants_compiled_training = training in COMPILED_TRAINING and config.condition.uses_extractor
+    # the condition's own update: under numba-aefm, StS* trains with numpy and needs no numba
+    wants_compiled_training = config.condition.kind in COMPILED_TRAINING.get(training, ())
     if wants_numba or wants_compiled_training:  # numba's import alone takes most of a second: only when asked for
         from evofeat.nets.numba_support import compiled_training, require_numba
 

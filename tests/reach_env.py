@@ -1,5 +1,6 @@
 """A tiny environment of a user's own, named on the command line as reach_env:Reach-v0 (and
-reach_env:SlowReach-v0, the same but slow to make)."""
+reach_env:SlowReach-v0, the same but slow to make; reach_env:ScaledReach-v0, Reach seen through an
+observation wrapper of the user's)."""
 
 import time
 
@@ -39,3 +40,18 @@ class SlowToMake(Reach):
 
 
 gymnasium.register("SlowReach-v0", entry_point=SlowToMake, max_episode_steps=50)
+
+
+class Scaled(gymnasium.ObservationWrapper):
+    """Reach's observation times 10 and a third value, its sum: what a user's entry point may put
+    around an environment, and part of it."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.observation_space = spaces.Box(-200, 200, (3,), dtype=np.float64)
+
+    def observation(self, observation):
+        return np.append(10 * observation, observation.sum())
+
+
+gymnasium.register("ScaledReach-v0", entry_point=lambda: Scaled(Reach()), max_episode_steps=50)

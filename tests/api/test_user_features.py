@@ -19,7 +19,7 @@ from evofeat.config import load_config, setting_key
 from evofeat.console import progress as progress_module
 from evofeat.console.progress import BAR_WIDTH, ExperimentProgress, TrainingProgress
 from evofeat.envs import ENVIRONMENTS
-from evofeat.envs.make import env_dimensions, make_env
+from evofeat.envs.make import MAKE_WRAPPERS, env_dimensions, make_env
 from evofeat.errors import EvofeatError
 from evofeat.experiments.grid import parse_conditions
 from evofeat.rollout.batch import EpisodeBatch
@@ -241,6 +241,24 @@ def test_an_id_registered_again_with_other_sizes_trains_with_the_new_ones(tmp_pa
         run = evofeat.train(None, out=tmp_path / str(size), env="evofeat-test/Sized-v0", steps=200, progress=False,
                             overrides={**TINY, "parallel.backend": "serial"})
         assert run.finished and run.best_agent().norm_mean.shape == (size,)
+
+
+def test_a_wrapper_that_the_users_entry_point_returns_is_part_of_the_environment(tmp_path):
+    """gymnasium.make's own wrappers (its time limit, call-order check) go, since the evaluator does
+    their work; an observation wrapper that the user's entry point puts around its env stays, in
+    the training and in the agent it gives (it was dropped with them, silently)."""
+    import reach_env
+
+    bare = make_env("Reach-v0")
+    assert type(bare) is reach_env.Reach and not isinstance(bare, MAKE_WRAPPERS)
+    env = make_env("ScaledReach-v0")
+    assert isinstance(env, reach_env.Scaled) and env_dimensions(env) == (3, 1)
+    obs, _ = env.reset(seed=0)
+    x = env.unwrapped.x
+    np.testing.assert_array_equal(obs, [10 * x, 0.0, x])
+    run = evofeat.train(None, out=tmp_path, env="ScaledReach-v0", steps=200, progress=False,
+                        overrides={**TINY, "parallel.backend": "serial"})
+    assert run.finished and run.best_agent().norm_mean.shape == (3,)
 
 
 @pytest.mark.slow

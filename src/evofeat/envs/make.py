@@ -11,9 +11,20 @@ import numpy as np
 from evofeat.errors import EvofeatError
 
 
+# What gymnasium.make puts around an environment (its time limit, call-order and API checks): the
+# evaluator enforces the episode length and the call order itself
+MAKE_WRAPPERS = (
+    gymnasium.wrappers.TimeLimit, gymnasium.wrappers.OrderEnforcing, gymnasium.wrappers.PassiveEnvChecker,
+)
+
+
 def make_env(env_id: str, **kwargs: Any) -> gymnasium.Env:
-    """The bare environment: episode length is enforced by the evaluator, not by wrappers."""
-    return gymnasium.make(env_id, disable_env_checker=True, **kwargs).unwrapped
+    """The environment without the wrappers gymnasium.make adds; the ones its own entry point puts
+    around it (an observation or reward wrapper of the user's) are part of the environment and stay."""
+    env = gymnasium.make(env_id, disable_env_checker=True, **kwargs)
+    while isinstance(env, MAKE_WRAPPERS):
+        env = env.env
+    return env
 
 
 def resets_fresh(env: gymnasium.Env) -> bool:

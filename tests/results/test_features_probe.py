@@ -33,3 +33,25 @@ def test_the_best_agent_plays_episodes_of_the_runs_length_with_a_feature_per_ste
     assert features.shape[1] == FEATURES["features__hidden"] and observations.shape[1] == 22  # walker2d
     assert np.all(np.diff(episodes) >= 0) and np.all(np.bincount(episodes) <= 40)  # the run's eval.max_steps
     assert "StS" in what and np.all(np.abs(features) < 1)  # an LSTM's hidden state
+
+
+def test_the_mixed_halfcheetah_observes_a_lossless_50_value_mixture():
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "results" / "reproduction"))
+    try:
+        import mixed_halfcheetah
+    finally:
+        sys.path.pop(0)
+    from evofeat.envs.make import env_dimensions, make_env
+
+    env = make_env("MixedHalfCheetah-v0")
+    try:
+        assert env_dimensions(env) == (50, 6)
+        np.testing.assert_allclose(env.mix.T @ env.mix, np.eye(26), atol=1e-6)  # orthonormal columns
+        mixed, _ = env.reset(seed=4)
+        bare = env.unwrapped._observe()  # the same state, observed again without the mixing
+        np.testing.assert_allclose(env.mix.T @ mixed, bare, atol=1e-5)
+        assert isinstance(env, mixed_halfcheetah.Mixed)
+    finally:
+        env.close()

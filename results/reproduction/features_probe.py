@@ -34,7 +34,7 @@ def held_out_r2(observations: np.ndarray, features: np.ndarray, episodes: np.nda
 
 def played(run: str, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """Observations, features and episode numbers of the best agent's episodes (seeds 1000, 1001,
-    ..., as long as the run's), until they hold `steps` steps; and what was played."""
+    ..., as long as the run's), until they hold `steps` steps and two episodes; and what was played."""
     agent = evofeat.load_run(run).best_agent()
     if agent.extractor is None:
         raise SystemExit(f"{run} is an EtE run: its policy sees the observation itself")
@@ -42,7 +42,7 @@ def played(run: str, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, st
     observations, features, episodes = [], [], []
     episode = 0
     try:
-        while len(observations) < steps:
+        while len(observations) < steps or episode < 2:  # an even episode to fit and an odd one to score
             obs, _ = env.reset(seed=1000 + episode)
             agent.reset()
             kernel = make_kernel(agent.extractor, obs.size)

@@ -30,6 +30,7 @@ def test_the_best_agent_plays_episodes_of_the_runs_length_with_a_feature_per_ste
     store = train(tmp_path, "run", tiny_config(run__condition="StS", **FEATURES))
     observations, features, episodes, what = probe.played(str(store.path), 60)
     assert len(observations) >= 60 and len(observations) == len(features) == len(episodes)
+    assert set(probe.played(str(store.path), 1)[2]) == {0, 1}  # one step asked: still two episodes
     assert features.shape[1] == FEATURES["features__hidden"] and observations.shape[1] == 22  # walker2d
     assert np.all(np.diff(episodes) >= 0) and np.all(np.bincount(episodes) <= 40)  # the run's eval.max_steps
     assert "StS" in what and np.all(np.abs(features) < 1)  # an LSTM's hidden state
